@@ -1,0 +1,109 @@
+"""The ``hiergrasp`` command.
+
+Every failure a user can act on prints one line (what is wrong, what to do) and exits
+non-zero; ``--debug`` shows the traceback instead.
+"""
+
+from __future__ import annotations
+
+import datetime
+import sys
+import traceback
+from pathlib import Path
+
+import click
+
+from drake_hiergrasp.scene.objects import SceneError
+from drake_hiergrasp.sensing.rgbd import FrameError
+
+USER_ERRORS = (SceneError, FrameError, FileNotFoundError, FileExistsError, ValueError)
+
+
+def _fresh_dir(out: Path | None, stem: str, force: bool) -> Path:
+    """``out`` (refusing to reuse a non-empty one without --force), or a new timestamped
+    folder under ``results/``, so nothing a user saved is overwritten."""
+    if out is None:
+        stamp = datetime.datetime.now().strftime("%Y%m%d-%H%M%S")
+        out = Path("results") / f"{stem}-{stamp}"
+        i = 1
+        while out.exists():
+            out = Path("results") / f"{stem}-{stamp}-{i}"
+            i += 1
+    elif out.exists() and any(out.iterdir()) and not force:
+        raise FileExistsError(f"output folder {out} exists and is not empty; "
+                              "pass --force to overwrite it or choose another --out")
+    out.mkdir(parents=True, exist_ok=True)
+    return out
+
+
+@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+@click.option("--debug", is_flag=True, help="Show full tracebacks on errors.")
+@click.pass_context
+def cli(ctx: click.Context, debug: bool) -> None:
+    """Grasp pre-shaping for Robonaut-2 with hierarchical CNN features (Ku et al. 2017)."""
+    ctx.obj = {"debug": debug}
+
+
+@cli.command()
+@click.option("--scenario", "scenario_name", default="default", show_default=True,
+              help="Scenario name (models/scenarios/NAME.scenario.yaml) or a YAML path.")
+@click.option("--set", "overrides", default=None,
+              help="YAML text merged on top of the scenario, e.g. '{table: {height_below_camera: 0.65}}'.")
+@click.option("--out", type=click.Path(path_type=Path), default=None,
+              help="Output folder (default: a new results/render-<time> folder).")
+@click.option("--force", is_flag=True, help="Allow writing into a non-empty --out.")
+@click.option("--meshcat/--no-meshcat", default=True, show_default=True,
+              help="Also save the scene as standalone meshcat HTML.")
+def render(scenario_name: str, overrides: str | None, out: Path | None, force: bool,
+           meshcat: bool) -> None:
+    """Render a scenario: head-camera color and depth, an overview, meshcat HTML."""
+    from drake_hiergrasp.scene.scenario import load_scenario
+    from drake_hiergrasp.sensing.views import render_scenario
+
+    scenario = load_scenario(scenario_name, text=overrides)
+    out = _fresh_dir(out, "render", force)
+    views = render_scenario(scenario, out, meshcat=meshcat)
+    click.echo(f"rendered scenario '{scenario_name}' "
+               f"(head camera color+depth in {1000 * views.render_seconds:.0f} ms):")
+    for path in views.files.values():
+        click.echo(f"  {path}")
+    click.echo(f"output folder: {out.resolve()}")
+
+
+@cli.command()
+@click.option("--out", type=click.Path(path_type=Path), default=None,
+              help="Output folder (default: a new results/demo-<time> folder).")
+@click.option("--force", is_flag=True, help="Allow writing into a non-empty --out.")
+@click.pass_context
+def demo(ctx: click.Context, out: Path | None, force: bool) -> None:
+    """The main job on the built-in default scene.
+
+    For now: renders R2's head-camera view (color, depth) of the default scene, an overview
+    of the robot at the table and a standalone meshcat HTML, and prints where they are.
+    """
+    out = _fresh_dir(out, "demo", force)
+    ctx.invoke(render, scenario_name="default", overrides=None, out=out, force=True,
+               meshcat=True)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point: runs the CLI, turning user errors into one clear line."""
+    debug = "--debug" in (argv if argv is not None else sys.argv[1:])
+    try:
+        cli.main(args=argv, prog_name="hiergrasp", standalone_mode=False)
+    except click.exceptions.Abort:
+        click.echo("aborted", err=True)
+        return 1
+    except click.ClickException as e:
+        e.show()
+        return e.exit_code
+    except USER_ERRORS as e:
+        if debug:
+            traceback.print_exc()
+        click.echo(f"error: {e}", err=True)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

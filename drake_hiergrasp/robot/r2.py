@@ -1,0 +1,166 @@
+"""Our Robonaut-2 model in a MultibodyPlant: names, loading, the neck pose and the hand frames.
+
+The URDF (``models/r2/r2_left_arm_hand.urdf``) is written by ``tools/write_r2_urdf.py`` from
+the figures of NASA's public R2 description. This module adds it to a plant, welds the neck
+at a configured pose (the paper's camera looks down 55 degrees at the table) and names the
+joints and frames the rest of the package uses.
+
+Frames (monogram notation): W world, H hand frame (R2's ``left_palm``), T thumb tip,
+I index tip, C the head camera's optical frame (``asus_rgb_optical_frame``).
+"""
+
+
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass, field
+
+import numpy as np
+from pydrake.math import RollPitchYaw, RotationMatrix
+from pydrake.multibody.parsing import Parser
+from pydrake.multibody.plant import MultibodyPlant
+from pydrake.multibody.tree import JointActuatorIndex, ModelInstanceIndex
+
+from drake_hiergrasp.paths import MODELS_DIR
+
+R2_URDF = MODELS_DIR / "r2" / "r2_left_arm_hand.urdf"
+
+ARM_JOINTS: tuple[str, ...] = tuple(f"left_arm_joint{i}" for i in range(7))
+"""The 7 revolute joints of the left arm, shoulder to wrist."""
+
+HAND_JOINTS: tuple[str, ...] = (
+    "left_thumb_joint0",  # roll
+    "left_thumb_joint1",  # proximal
+    "left_thumb_joint2",  # medial
+    "left_thumb_joint3",  # distal
+    "left_index_joint0",  # yaw
+    "left_index_joint1",  # proximal
+    "left_index_joint2",  # medial (drives the distal joint)
+    "left_middle_joint0",
+    "left_middle_joint1",
+    "left_middle_joint2",
+    "left_ring_joint0",  # drives ring medial and distal
+    "left_little_joint0",  # drives little medial and distal
+)
+"""The 12 actuated joints of the left hand."""
+
+COUPLED_JOINTS: dict[str, str] = {
+    "left_index_joint3": "left_index_joint2",
+    "left_middle_joint3": "left_middle_joint2",
+    "left_ring_joint1": "left_ring_joint0",
+    "left_ring_joint2": "left_ring_joint0",
+    "left_little_joint1": "left_little_joint0",
+    "left_little_joint2": "left_little_joint0",
+}
+"""Passive hand joints and the actuated joint each one follows (gear ratio 1)."""
+
+NECK_JOINTS: tuple[str, ...] = ("r2_neck_joint0", "r2_neck_joint1", "r2_neck_joint2")
+
+HAND_FRAME = "left_palm"
+THUMB_TIP = "left_thumb_tip"
+INDEX_TIP = "left_index_tip"
+FINGERTIPS = ("left_thumb_tip", "left_index_tip", "left_middle_tip", "left_ring_tip",
+              "left_little_tip")
+WRIST_FRAME = "left_wrist_yaw"
+CAMERA_FRAME = "asus_rgb_optical_frame"
+
+ARM_READY_POSE = np.array([0.87, -1.4, -1.83, -2.44, 1.4, 0.0, 0.0])
+"""R2's "Left Arm Ready Pose" (its SRDF), radians."""
+
+
+@dataclass
+class R2Config:
+    """How R2 is set up in a scene."""
+
+    neck_deg: list[float] = field(default_factory=lambda: [-30.0, 0.0, -20.9])
+    """Neck joints 0 (lower pitch), 1 (yaw), 2 (upper pitch) [deg], welded at this pose.
+    The default tilts the head camera 55 deg down, as in the paper."""
+
+    arm_initial: list[float] = field(default_factory=lambda: ARM_READY_POSE.tolist())
+    """Initial left-arm joint angles [rad] (default: R2's ready pose)."""
+
+    hand_initial: list[float] = field(default_factory=lambda: [0.0] * 12)
+    """Initial angles of the 12 actuated hand joints [rad], in ``HAND_JOINTS`` order."""
+
+
+@dataclass
+class R2Handles:
+    """What the rest of the package needs to find in a plant holding R2."""
+
+    model: ModelInstanceIndex
+    arm_joints: list
+    hand_joints: list
+
+    def arm_position_indices(self) -> list[int]:
+        return [j.position_start() for j in self.arm_joints]
+
+    def hand_position_indices(self) -> list[int]:
+        return [j.position_start() for j in self.hand_joints]
+
+
+def add_r2(plant: MultibodyPlant, config: R2Config | None = None) -> R2Handles:
+    """Adds R2 to ``plant`` (before ``Finalize``) and welds its neck at ``config.neck_deg``.
+
+    The stand is welded to the world at the origin, facing +x. Raises ``ValueError`` for a
+    neck pose outside the joint limits.
+    """
+    config = config or R2Config()
+    if len(config.neck_deg) != 3:
+        raise ValueError(f"r2.neck_deg must have 3 angles in degrees, got {config.neck_deg}")
+    (model,) = Parser(plant).AddModelsFromString(r2_urdf_text(config.neck_deg), "urdf")
+    return R2Handles(
+        model=model,
+        arm_joints=[plant.GetJointByName(n, model) for n in ARM_JOINTS],
+        hand_joints=[plant.GetJointByName(n, model) for n in HAND_JOINTS],
+    )
+
+
+def r2_urdf_text(neck_deg) -> str:
+    """The URDF with its neck joints turned into fixed joints at ``neck_deg``.
+
+    (Drake cannot remove joints from a plant with coupler constraints, so the weld is made
+    in the file: a revolute joint at angle q is a fixed joint with origin X_PJ * Rz(q).)
+    """
+    # Keep the "drake:" prefix: Drake's parser matches extension tags by that exact name.
+    ET.register_namespace("drake", "http://drake.mit.edu")
+    root = ET.fromstring(R2_URDF.read_text())
+    for name, deg in zip(NECK_JOINTS, neck_deg):
+        joint = root.find(f"joint[@name='{name}']")
+        limit = joint.find("limit")
+        lo, hi = float(limit.get("lower")), float(limit.get("upper"))
+        q = np.radians(deg)
+        if not lo - 1e-9 <= q <= hi + 1e-9:
+            raise ValueError(
+                f"r2.neck_deg: {name} = {deg} deg is outside its limits "
+                f"[{np.degrees(lo):.1f}, {np.degrees(hi):.1f}] deg"
+            )
+        origin = joint.find("origin")
+        xyz = [float(v) for v in origin.get("xyz").split()]
+        rpy = [float(v) for v in origin.get("rpy").split()]
+        R = RotationMatrix(RollPitchYaw(rpy)) @ RotationMatrix.MakeZRotation(q)
+        origin.set("rpy", " ".join(f"{v:.12g}" for v in RollPitchYaw(R).vector()))
+        origin.set("xyz", " ".join(f"{v:.12g}" for v in xyz))
+        joint.set("type", "fixed")
+        for tag in ("axis", "limit", "dynamics"):
+            for el in joint.findall(tag):
+                joint.remove(el)
+    return ET.tostring(root, encoding="unicode")
+
+
+def set_default_r2_positions(plant: MultibodyPlant, r2: R2Handles, config: R2Config) -> None:
+    """Sets the plant's default arm and hand angles from ``config``."""
+    if len(config.arm_initial) != 7 or len(config.hand_initial) != 12:
+        raise ValueError("r2.arm_initial needs 7 angles and r2.hand_initial 12 (radians)")
+    for joint, q in zip(r2.arm_joints + r2.hand_joints,
+                        list(config.arm_initial) + list(config.hand_initial)):
+        joint.set_default_angle(q)
+    for passive, driver in COUPLED_JOINTS.items():
+        plant.GetJointByName(passive, r2.model).set_default_angle(
+            plant.GetJointByName(driver, r2.model).get_default_angle()
+        )
+
+
+def actuator_joint_names(plant: MultibodyPlant) -> list[str]:
+    """Joint name of each actuator, in actuator index order (the plant's u ordering)."""
+    return [
+        plant.get_joint_actuator(JointActuatorIndex(i)).joint().name()
+        for i in range(plant.num_actuators())
+    ]

@@ -1,0 +1,238 @@
+"""Procedural packaging textures and textured OBJ meshes for the scene's objects.
+
+The CNN must see structure, not flat colour (DESIGN.md: with one texture repeated on every
+face the most stable features sat on the top label). So each object gets its own
+deterministic "product label": a brand band with its name, a logo, small print and a barcode
+on the front; different art on the back and sides; a plain lid. Cuboids are OBJ boxes whose
+faces map to different cells of one texture atlas; cylinders wrap a label round the side.
+
+Everything is generated from (name, seed) and cached under ``cache_dir("objects")``.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from drake_hiergrasp.paths import cache_dir
+
+CELL = 256  # pixels per atlas cell
+# Atlas layout (3 columns x 2 rows of CELL x CELL):
+#   row 0: +x (back), -x (front), +y (left side)
+#   row 1: -y (right side), +z (top), -z (bottom)
+_BOX_CELLS = {"+x": (0, 0), "-x": (1, 0), "+y": (2, 0), "-y": (0, 1), "+z": (1, 1), "-z": (2, 1)}
+
+
+def _rng(name: str, seed: int) -> np.random.Generator:
+    digest = hashlib.sha256(f"{name}:{seed}".encode()).digest()
+    return np.random.default_rng(int.from_bytes(digest[:8], "little"))
+
+
+def _palette(rng: np.random.Generator, colors: list[list[float]] | None) -> list[tuple]:
+    if colors:
+        base = [tuple(int(255 * c) for c in rgb[:3]) for rgb in colors]
+    else:
+        hsv = np.uint8([[[rng.integers(0, 180), rng.integers(120, 255), rng.integers(90, 230)]]])
+        base = [tuple(int(v) for v in cv2.cvtColor(hsv, cv2.COLOR_HSV2RGB)[0, 0])]
+    while len(base) < 3:
+        hsv = np.uint8([[[rng.integers(0, 180), rng.integers(60, 255), rng.integers(60, 255)]]])
+        base.append(tuple(int(v) for v in cv2.cvtColor(hsv, cv2.COLOR_HSV2RGB)[0, 0]))
+    return base
+
+
+def _label_face(rng, palette, text: str, w: int, h: int, kind: str) -> np.ndarray:
+    """One face of a package (RGB uint8, h x w). kind: front, back, side, top."""
+    bg, c1, c2 = palette[0], palette[1], palette[2]
+    img = np.empty((h, w, 3), np.uint8)
+    img[:] = bg
+    font = cv2.FONT_HERSHEY_DUPLEX
+    if kind == "top":
+        cv2.circle(img, (w // 2, h // 2), int(0.35 * min(w, h)), c1, -1, cv2.LINE_AA)
+        cv2.circle(img, (w // 2, h // 2), int(0.22 * min(w, h)), c2, 6, cv2.LINE_AA)
+        return img
+    if kind == "side":
+        for _ in range(int(rng.integers(3, 6))):
+            y0 = int(rng.uniform(0.05, 0.9) * h)
+            cv2.rectangle(img, (0, y0), (w, y0 + int(rng.integers(6, 20))), c1, -1)
+        for i in range(8):  # small print
+            y = int(h * (0.15 + 0.09 * i))
+            cv2.line(img, (int(0.1 * w), y), (int(rng.uniform(0.4, 0.9) * w), y), c2, 2)
+        return img
+    # front / back: a brand band with the name, a logo and (front) a barcode.
+    band_y = int(rng.uniform(0.15, 0.35) * h)
+    band_h = int(0.22 * h)
+    cv2.rectangle(img, (0, band_y), (w, band_y + band_h), c1, -1)
+    label = text.upper()[:10]
+    scale = min(1.6, 0.9 * w / max(1, 22 * len(label)))
+    size = cv2.getTextSize(label, font, scale, 2)[0]
+    cv2.putText(img, label, ((w - size[0]) // 2, band_y + (band_h + size[1]) // 2), font,
+                scale, c2 if kind == "front" else bg, 2, cv2.LINE_AA)
+    cx, cy = int(rng.uniform(0.3, 0.7) * w), int(rng.uniform(0.62, 0.75) * h)
+    r = int(rng.uniform(0.12, 0.18) * min(w, h))
+    if kind == "front":
+        cv2.circle(img, (cx, cy), r, c2, -1, cv2.LINE_AA)
+        pts = np.array([[cx - r, cy + r], [cx, cy - r], [cx + r, cy + r]], np.int32)
+        cv2.fillPoly(img, [pts], c1, cv2.LINE_AA)
+        x = int(0.08 * w)
+        while x < 0.4 * w:  # barcode
+            bw = int(rng.integers(1, 5))
+            cv2.rectangle(img, (x, int(0.88 * h)), (x + bw, int(0.97 * h)), (20, 20, 20), -1)
+            x += bw + int(rng.integers(1, 4))
+    else:
+        for i in range(6):
+            y = int(h * (0.6 + 0.06 * i))
+            cv2.line(img, (int(0.1 * w), y), (int(0.9 * w), y), c1, 2)
+    return img
+
+
+def _save_png(img_rgb: np.ndarray, path: Path) -> None:
+    if not cv2.imwrite(str(path), cv2.cvtColor(img_rgb, cv2.COLOR_RGB2BGR)):
+        raise OSError(f"could not write texture {path}")
+
+
+def _write_obj(path: Path, png: Path, vertices, uvs, normals, faces) -> None:
+    """faces: lists of (vertex, uv, normal) 0-based index triples."""
+    mtl = path.with_suffix(".mtl")
+    mtl.write_text(
+        f"newmtl label\nKa 1 1 1\nKd 1 1 1\nKs 0.1 0.1 0.1\nNs 10\nmap_Kd {png.name}\n"
+    )
+    lines = [f"mtllib {mtl.name}", "usemtl label"]
+    lines += [f"v {x:.6f} {y:.6f} {z:.6f}" for x, y, z in vertices]
+    lines += [f"vt {u:.6f} {v:.6f}" for u, v in uvs]
+    lines += [f"vn {x:.6f} {y:.6f} {z:.6f}" for x, y, z in normals]
+    lines += ["f " + " ".join(f"{v + 1}/{t + 1}/{n + 1}" for v, t, n in f) for f in faces]
+    path.write_text("\n".join(lines) + "\n")
+
+
+def _key(*parts) -> str:
+    return hashlib.sha256(repr(parts).encode()).hexdigest()[:16]
+
+
+def textured_box_obj(name: str, seed: int, size: tuple[float, float, float],
+                     colors: list[list[float]] | None = None, text: str = "") -> Path:
+    """A box of ``size`` (x, y, z metres, centred) as an OBJ with a per-face atlas texture.
+
+    -x is the front face (brand label and barcode; it faces the robot at yaw 0), +x the
+    back, +-y the sides, +z the lid.
+    """
+    folder = cache_dir("objects", _key("box", name, seed, tuple(size), colors, text, 3))
+    obj = folder / f"{name}.obj"
+    if obj.exists():
+        return obj
+    rng = _rng(name, seed)
+    palette = _palette(rng, colors)
+    atlas = np.zeros((2 * CELL, 3 * CELL, 3), np.uint8)
+    kinds = {"-x": "front", "+x": "back", "+y": "side", "-y": "side", "+z": "top", "-z": "top"}
+    for face, (col, row) in _BOX_CELLS.items():
+        atlas[row * CELL:(row + 1) * CELL, col * CELL:(col + 1) * CELL] = _label_face(
+            rng, palette, text or name, CELL, CELL, kinds[face])
+    png = folder / f"{name}.png"
+    _save_png(atlas, png)
+
+    hx, hy, hz = (s / 2 for s in size)
+    # For each face: outward axis, the (u, v) axes along the face as seen from outside.
+    faces_def = {
+        "+x": ((hx, 0, 0), (0, 1, 0), (0, 0, 1)),
+        "-x": ((-hx, 0, 0), (0, -1, 0), (0, 0, 1)),
+        "+y": ((0, hy, 0), (-1, 0, 0), (0, 0, 1)),
+        "-y": ((0, -hy, 0), (1, 0, 0), (0, 0, 1)),
+        "+z": ((0, 0, hz), (0, 1, 0), (-1, 0, 0)),
+        "-z": ((0, 0, -hz), (0, 1, 0), (1, 0, 0)),
+    }
+    half = np.array([hx, hy, hz])
+    vertices, uvs, normals, faces = [], [], [], []
+    for face, (c, u_ax, v_ax) in faces_def.items():
+        col, row = _BOX_CELLS[face]
+        c, u_ax, v_ax = np.array(c), np.array(u_ax), np.array(v_ax)
+        hu, hv = abs(u_ax) @ half, abs(v_ax) @ half
+        base = len(vertices)
+        for su, sv in ((-1, -1), (1, -1), (1, 1), (-1, 1)):
+            vertices.append(c + su * hu * u_ax + sv * hv * v_ax)
+            # Image rows go down, texture v goes up: row 0 is the top of the atlas.
+            uvs.append(((col + (su + 1) / 2) / 3, 1 - (row + 1 - (sv + 1) / 2) / 2))
+        normals.append(c / np.linalg.norm(c))
+        faces.append([(base + i, base + i, len(normals) - 1) for i in range(4)])
+    _write_obj(obj, png, vertices, uvs, normals, faces)
+    return obj
+
+
+def textured_cylinder_obj(name: str, seed: int, radius: float, height: float,
+                          colors: list[list[float]] | None = None, text: str = "",
+                          segments: int = 48) -> Path:
+    """A cylinder (axis +z, centred) as an OBJ: a label wrapped round the side, plain caps."""
+    folder = cache_dir("objects", _key("cyl", name, seed, radius, height, colors, text, 3))
+    obj = folder / f"{name}.obj"
+    if obj.exists():
+        return obj
+    rng = _rng(name, seed)
+    palette = _palette(rng, colors)
+    circumference_px = 4 * CELL
+    side_h = 2 * CELL
+    # The label: front art on half of the circumference, back art on the other half.
+    side = np.concatenate([
+        _label_face(rng, palette, text or name, circumference_px // 2, side_h, "front"),
+        _label_face(rng, palette, text or name, circumference_px // 2, side_h, "back"),
+    ], axis=1)
+    cap = _label_face(rng, palette, "", CELL, CELL, "top")
+    cap_col = np.concatenate([cap, np.zeros_like(cap)], axis=0)  # 2 CELL tall
+    atlas = np.concatenate([side, cap_col], axis=1)  # (2 CELL) x (5 CELL)
+    png = folder / f"{name}.png"
+    _save_png(atlas, png)
+    w_total = circumference_px + CELL
+    u_side = circumference_px / w_total
+
+    vertices, uvs, normals, faces = [], [], [], []
+    hz = height / 2
+    # Side: the seam (u = 0) at +y, so the front art (first half of u) is centred on -x,
+    # toward the robot.
+    for i in range(segments + 1):
+        a = np.pi / 2 + 2 * np.pi * i / segments
+        x, y = radius * np.cos(a), radius * np.sin(a)
+        vertices += [(x, y, -hz), (x, y, hz)]
+        uvs += [(u_side * i / segments, 0.0), (u_side * i / segments, 1.0)]
+        normals += [(np.cos(a), np.sin(a), 0.0)] * 2
+    for i in range(segments):
+        b = 2 * i
+        faces.append([(k, k, k) for k in (b, b + 2, b + 3, b + 1)])
+    for z, sign in ((hz, 1), (-hz, -1)):  # caps, mapped to the top cell
+        normals.append((0.0, 0.0, float(sign)))
+        n = len(normals) - 1
+        center = len(vertices)
+        vertices.append((0, 0, z))
+        uvs.append((u_side + 0.5 * (1 - u_side), 0.75))
+        ring = []
+        for i in range(segments):
+            a = 2 * np.pi * i / segments
+            vertices.append((radius * np.cos(a), radius * np.sin(a), z))
+            uvs.append((u_side + (0.5 + 0.5 * np.cos(a)) * (1 - u_side),
+                        0.75 + 0.25 * np.sin(a)))
+            ring.append(len(vertices) - 1)
+        for i in range(segments):
+            a, b = ring[i], ring[(i + 1) % segments]
+            tri = [(center, center, n), (a, a, n), (b, b, n)] if sign > 0 else [
+                (center, center, n), (b, b, n), (a, a, n)]
+            faces.append(tri)
+    _write_obj(obj, png, vertices, uvs, normals, faces)
+    return obj
+
+
+def wood_texture(seed: int = 0) -> Path:
+    """A light wood-grain PNG for the table top."""
+    folder = cache_dir("objects", _key("wood", seed, 1))
+    png = folder / "wood.png"
+    if png.exists():
+        return png
+    rng = np.random.default_rng(seed)
+    h, w = 512, 512
+    y = np.arange(h)[:, None]
+    x = np.arange(w)[None, :]
+    grain = np.sin(0.09 * y + 3.0 * np.sin(0.011 * x + rng.uniform(0, 6)) + rng.uniform(0, 6))
+    noise = cv2.GaussianBlur(rng.normal(0, 1, (h, w)).astype(np.float32), (0, 0), 3)
+    t = 0.5 + 0.25 * grain + 0.15 * noise
+    base = np.array([196, 160, 118], np.float32)
+    img = np.clip(base[None, None, :] * (0.8 + 0.3 * t[..., None]), 0, 255).astype(np.uint8)
+    _save_png(img, png)
+    return png

@@ -1,0 +1,59 @@
+"""Pictures people would rather look at: depth colour maps, meshcat scenes as HTML."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+from pydrake.geometry import Meshcat, MeshcatVisualizer, MeshcatVisualizerParams, Role
+from pydrake.systems.framework import DiagramBuilder
+
+
+def depth_to_color(depth: np.ndarray, near: float | None = None,
+                   far: float | None = None) -> np.ndarray:
+    """(H, W) metres → (H, W, 3) uint8 RGB (turbo colour map; no return is black)."""
+    valid = np.isfinite(depth) & (depth > 0)
+    if not valid.any():
+        return np.zeros((*depth.shape, 3), np.uint8)
+    near = float(np.min(depth[valid])) if near is None else near
+    far = float(np.max(depth[valid])) if far is None else far
+    scaled = np.clip((depth - near) / max(far - near, 1e-6), 0, 1)
+    img = cv2.applyColorMap((255 * (1 - np.nan_to_num(scaled))).astype(np.uint8),
+                            cv2.COLORMAP_TURBO)
+    img[~valid] = 0
+    return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
+
+
+def write_png(path: Path, rgb: np.ndarray) -> Path:
+    """Writes an RGB uint8 image as PNG."""
+    path = Path(path)
+    if not cv2.imwrite(str(path), cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2BGR)):
+        raise OSError(f"could not write {path}")
+    return path
+
+
+_MESHCAT: Meshcat | None = None
+
+
+def shared_meshcat() -> Meshcat:
+    """One Meshcat server per process (it serves on localhost; port 7000 or the next free)."""
+    global _MESHCAT
+    if _MESHCAT is None:
+        _MESHCAT = Meshcat()
+    return _MESHCAT
+
+
+def add_meshcat(builder: DiagramBuilder, scene, meshcat: Meshcat | None = None,
+                role: Role = Role.kIllustration) -> MeshcatVisualizer:
+    """Adds a MeshcatVisualizer of the scene (illustration geometry by default)."""
+    meshcat = meshcat or shared_meshcat()
+    params = MeshcatVisualizerParams(role=role, prefix="scene")
+    return MeshcatVisualizer.AddToBuilder(builder, scene.scene_graph, meshcat, params)
+
+
+def save_meshcat_html(meshcat: Meshcat, path: Path) -> Path:
+    """The meshcat scene (and any published recording) as one standalone HTML file."""
+    path = Path(path)
+    path.write_text(meshcat.StaticHtml())
+    return path

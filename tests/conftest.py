@@ -1,0 +1,42 @@
+"""Shared fixtures: real Drake plants and renders, built once per test session."""
+
+import os
+
+import pytest
+
+# Keep generated textures out of the user's cache and tests independent of it.
+os.environ.setdefault("DRAKE_HIERGRASP_CACHE", os.path.join(
+    os.path.dirname(__file__), "..", ".pytest_cache", "drake_hiergrasp"))
+
+
+@pytest.fixture(scope="session")
+def default_scenario():
+    from drake_hiergrasp.scene.scenario import load_scenario
+
+    return load_scenario("default")
+
+
+@pytest.fixture(scope="session")
+def r2_plant():
+    """A plant with R2 only (default neck pose), finalized, and its default context."""
+    from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlant, MultibodyPlantConfig
+    from pydrake.systems.framework import DiagramBuilder
+
+    from drake_hiergrasp.robot.r2 import R2Config, add_r2, set_default_r2_positions
+
+    builder = DiagramBuilder()
+    plant, _ = AddMultibodyPlant(
+        MultibodyPlantConfig(time_step=0.002, discrete_contact_approximation="sap"), builder)
+    r2 = add_r2(plant, R2Config())
+    plant.Finalize()
+    set_default_r2_positions(plant, r2, R2Config())
+    assert isinstance(plant, MultibodyPlant)
+    return plant, r2
+
+
+@pytest.fixture(scope="session")
+def default_views(default_scenario):
+    """The default scene rendered by the head camera (one cuboid on the table)."""
+    from drake_hiergrasp.sensing.views import render_scenario
+
+    return render_scenario(default_scenario, out_dir=None, meshcat=False)
