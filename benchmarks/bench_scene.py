@@ -26,8 +26,7 @@ def bench_render(repeats: int) -> list[float]:
     scene = build_scene(scenario)
     sensor = add_rgbd_sensor(scene.builder, scene)
     diagram = scene.builder.Build()
-    read_frame(sensor, sensor.GetMyContextFromRoot(diagram.CreateDefaultContext()),
-               scenario.camera)
+    read_frame(sensor, sensor.GetMyContextFromRoot(diagram.CreateDefaultContext()), scenario.camera)
     times = []
     for _ in range(repeats):
         context = diagram.CreateDefaultContext()
@@ -56,8 +55,10 @@ def main() -> None:
     rtf = bench_simulation(2.0)
     print("| benchmark | median | min | max |")
     print("|---|---|---|---|")
-    print(f"| head camera color+depth render 640x480 (ms) | {1000 * np.median(render):.1f} "
-          f"| {1000 * min(render):.1f} | {1000 * max(render):.1f} |")
+    print(
+        f"| head camera color+depth render 640x480 (ms) | {1000 * np.median(render):.1f} "
+        f"| {1000 * min(render):.1f} | {1000 * max(render):.1f} |"
+    )
     print(f"| R2 holding a pose, hand closed, 2 s sim (realtime factor) | {rtf:.2f} | | |")
 
 

@@ -30,8 +30,10 @@ def _fresh_dir(out: Path | None, stem: str, force: bool) -> Path:
             out = Path("results") / f"{stem}-{stamp}-{i}"
             i += 1
     elif out.exists() and any(out.iterdir()) and not force:
-        raise FileExistsError(f"output folder {out} exists and is not empty; "
-                              "pass --force to overwrite it or choose another --out")
+        raise FileExistsError(
+            f"output folder {out} exists and is not empty; "
+            "pass --force to overwrite it or choose another --out"
+        )
     out.mkdir(parents=True, exist_ok=True)
     return out
 
@@ -45,17 +47,35 @@ def cli(ctx: click.Context, debug: bool) -> None:
 
 
 @cli.command()
-@click.option("--scenario", "scenario_name", default="default", show_default=True,
-              help="Scenario name (models/scenarios/NAME.scenario.yaml) or a YAML path.")
-@click.option("--set", "overrides", default=None,
-              help="YAML text merged on top of the scenario, e.g. '{table: {height_below_camera: 0.65}}'.")
-@click.option("--out", type=click.Path(path_type=Path), default=None,
-              help="Output folder (default: a new results/render-<time> folder).")
+@click.option(
+    "--scenario",
+    "scenario_name",
+    default="default",
+    show_default=True,
+    help="Scenario name (models/scenarios/NAME.scenario.yaml) or a YAML path.",
+)
+@click.option(
+    "--set",
+    "overrides",
+    default=None,
+    help="YAML text merged on top of the scenario, e.g. '{table: {height_below_camera: 0.65}}'.",
+)
+@click.option(
+    "--out",
+    type=click.Path(path_type=Path),
+    default=None,
+    help="Output folder (default: a new results/render-<time> folder).",
+)
 @click.option("--force", is_flag=True, help="Allow writing into a non-empty --out.")
-@click.option("--meshcat/--no-meshcat", default=True, show_default=True,
-              help="Also save the scene as standalone meshcat HTML.")
-def render(scenario_name: str, overrides: str | None, out: Path | None, force: bool,
-           meshcat: bool) -> None:
+@click.option(
+    "--meshcat/--no-meshcat",
+    default=True,
+    show_default=True,
+    help="Also save the scene as standalone meshcat HTML.",
+)
+def render(
+    scenario_name: str, overrides: str | None, out: Path | None, force: bool, meshcat: bool
+) -> None:
     """Render a scenario: head-camera color and depth, an overview, meshcat HTML."""
     from drake_hiergrasp.scene.scenario import load_scenario
     from drake_hiergrasp.sensing.views import render_scenario
@@ -63,16 +83,22 @@ def render(scenario_name: str, overrides: str | None, out: Path | None, force: b
     scenario = load_scenario(scenario_name, text=overrides)
     out = _fresh_dir(out, "render", force)
     views = render_scenario(scenario, out, meshcat=meshcat)
-    click.echo(f"rendered scenario '{scenario_name}' "
-               f"(head camera color+depth in {1000 * views.render_seconds:.0f} ms):")
+    click.echo(
+        f"rendered scenario '{scenario_name}' "
+        f"(head camera color+depth in {1000 * views.render_seconds:.0f} ms):"
+    )
     for path in views.files.values():
         click.echo(f"  {path}")
     click.echo(f"output folder: {out.resolve()}")
 
 
 @cli.command()
-@click.option("--out", type=click.Path(path_type=Path), default=None,
-              help="Output folder (default: a new results/demo-<time> folder).")
+@click.option(
+    "--out",
+    type=click.Path(path_type=Path),
+    default=None,
+    help="Output folder (default: a new results/demo-<time> folder).",
+)
 @click.option("--force", is_flag=True, help="Allow writing into a non-empty --out.")
 @click.pass_context
 def demo(ctx: click.Context, out: Path | None, force: bool) -> None:
@@ -82,8 +108,7 @@ def demo(ctx: click.Context, out: Path | None, force: bool) -> None:
     of the robot at the table and a standalone meshcat HTML, and prints where they are.
     """
     out = _fresh_dir(out, "demo", force)
-    ctx.invoke(render, scenario_name="default", overrides=None, out=out, force=True,
-               meshcat=True)
+    ctx.invoke(render, scenario_name="default", overrides=None, out=out, force=True, meshcat=True)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -14,8 +14,7 @@ def cache_dir(*parts: str) -> Path:
 
     ``$DRAKE_HIERGRASP_CACHE`` overrides the default ``~/.cache/drake_hiergrasp``.
     """
-    root = Path(os.environ.get("DRAKE_HIERGRASP_CACHE",
-                               Path.home() / ".cache" / "drake_hiergrasp"))
+    root = Path(os.environ.get("DRAKE_HIERGRASP_CACHE", Path.home() / ".cache" / "drake_hiergrasp"))
     path = root.joinpath(*parts)
     path.mkdir(parents=True, exist_ok=True)
     return path

@@ -10,8 +10,9 @@ from pydrake.geometry import Meshcat, MeshcatVisualizer, MeshcatVisualizerParams
 from pydrake.systems.framework import DiagramBuilder
 
 
-def depth_to_color(depth: np.ndarray, near: float | None = None,
-                   far: float | None = None) -> np.ndarray:
+def depth_to_color(
+    depth: np.ndarray, near: float | None = None, far: float | None = None
+) -> np.ndarray:
     """(H, W) metres → (H, W, 3) uint8 RGB (turbo colour map; no return is black)."""
     valid = np.isfinite(depth) & (depth > 0)
     if not valid.any():
@@ -19,8 +20,9 @@ def depth_to_color(depth: np.ndarray, near: float | None = None,
     near = float(np.min(depth[valid])) if near is None else near
     far = float(np.max(depth[valid])) if far is None else far
     scaled = np.clip((depth - near) / max(far - near, 1e-6), 0, 1)
-    img = cv2.applyColorMap((255 * (1 - np.nan_to_num(scaled))).astype(np.uint8),
-                            cv2.COLORMAP_TURBO)
+    img = cv2.applyColorMap(
+        (255 * (1 - np.nan_to_num(scaled))).astype(np.uint8), cv2.COLORMAP_TURBO
+    )
     img[~valid] = 0
     return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
 
@@ -44,8 +46,9 @@ def shared_meshcat() -> Meshcat:
     return _MESHCAT
 
 
-def add_meshcat(builder: DiagramBuilder, scene, meshcat: Meshcat | None = None,
-                role: Role = Role.kIllustration) -> MeshcatVisualizer:
+def add_meshcat(
+    builder: DiagramBuilder, scene, meshcat: Meshcat | None = None, role: Role = Role.kIllustration
+) -> MeshcatVisualizer:
     """Adds a MeshcatVisualizer of the scene (illustration geometry by default)."""
     meshcat = meshcat or shared_meshcat()
     params = MeshcatVisualizerParams(role=role, prefix="scene")

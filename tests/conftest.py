@@ -5,8 +5,10 @@ import os
 import pytest
 
 # Keep generated textures out of the user's cache and tests independent of it.
-os.environ.setdefault("DRAKE_HIERGRASP_CACHE", os.path.join(
-    os.path.dirname(__file__), "..", ".pytest_cache", "drake_hiergrasp"))
+os.environ.setdefault(
+    "DRAKE_HIERGRASP_CACHE",
+    os.path.join(os.path.dirname(__file__), "..", ".pytest_cache", "drake_hiergrasp"),
+)
 
 
 @pytest.fixture(scope="session")
@@ -26,7 +28,8 @@ def r2_plant():
 
     builder = DiagramBuilder()
     plant, _ = AddMultibodyPlant(
-        MultibodyPlantConfig(time_step=0.002, discrete_contact_approximation="sap"), builder)
+        MultibodyPlantConfig(time_step=0.002, discrete_contact_approximation="sap"), builder
+    )
     r2 = add_r2(plant, R2Config())
     plant.Finalize()
     set_default_r2_positions(plant, r2, R2Config())

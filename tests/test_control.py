@@ -41,6 +41,8 @@ def test_closing_the_hand_on_nothing_is_stable():
     # Couplers: the passive distal joints follow their drivers.
     plant = scene.plant
     assert plant.GetJointByName("left_index_joint3").get_angle(context) == pytest.approx(
-        q_hand[6], abs=0.02)
+        q_hand[6], abs=0.02
+    )
     assert plant.GetJointByName("left_ring_joint2").get_angle(context) == pytest.approx(
-        q_hand[10], abs=0.02)
+        q_hand[10], abs=0.02
+    )

@@ -22,8 +22,12 @@ ZERO_TIPS = {
     "left_little_tip": (0.1923, -0.0576, 0.0026),
 }
 PINCH = {
-    "left_thumb_joint0": -0.6, "left_thumb_joint1": 0.7, "left_thumb_joint2": 0.6,
-    "left_thumb_joint3": 0.6, "left_index_joint1": 0.8, "left_index_joint2": 0.6,
+    "left_thumb_joint0": -0.6,
+    "left_thumb_joint1": 0.7,
+    "left_thumb_joint2": 0.6,
+    "left_thumb_joint3": 0.6,
+    "left_index_joint1": 0.8,
+    "left_index_joint2": 0.6,
     "left_index_joint3": 0.6,
 }
 
@@ -35,27 +39,39 @@ def _zero_context(plant):
 
 
 def test_urdf_is_generated_from_the_writer():
-    rc = subprocess.run([sys.executable, str(REPO_ROOT / "tools" / "write_r2_urdf.py"),
-                         "--check"]).returncode
+    rc = subprocess.run(
+        [sys.executable, str(REPO_ROOT / "tools" / "write_r2_urdf.py"), "--check"]
+    ).returncode
     assert rc == 0
 
 
 def test_joint_actuator_and_coupler_counts(r2_plant):
     plant, r2 = r2_plant
-    revolute = [plant.get_joint(i) for i in plant.GetJointIndices(r2.model)
-                if isinstance(plant.get_joint(i), RevoluteJoint)]
+    revolute = [
+        plant.get_joint(i)
+        for i in plant.GetJointIndices(r2.model)
+        if isinstance(plant.get_joint(i), RevoluteJoint)
+    ]
     arm = [j for j in revolute if j.name().startswith("left_arm_")]
-    hand = [j for j in revolute if j.name().startswith(("left_thumb", "left_index",
-                                                         "left_middle", "left_ring",
-                                                         "left_little"))]
+    hand = [
+        j
+        for j in revolute
+        if j.name().startswith(
+            ("left_thumb", "left_index", "left_middle", "left_ring", "left_little")
+        )
+    ]
     assert len(arm) == 7
     assert len(hand) == 12 + 6  # 12 actuated + 6 coupled passive joints
     assert plant.num_actuators() == 19
-    actuated = {plant.get_joint_actuator(JointActuatorIndex(i)).joint().name()
-                for i in range(plant.num_actuators())}
+    actuated = {
+        plant.get_joint_actuator(JointActuatorIndex(i)).joint().name()
+        for i in range(plant.num_actuators())
+    }
     assert actuated == set(r2mod.ARM_JOINTS) | set(r2mod.HAND_JOINTS)
-    assert all(plant.get_joint_actuator(JointActuatorIndex(i)).has_controller()
-               for i in range(plant.num_actuators()))
+    assert all(
+        plant.get_joint_actuator(JointActuatorIndex(i)).has_controller()
+        for i in range(plant.num_actuators())
+    )
     assert plant.num_constraints() == 6  # couplers from <mimic>
     # The neck is welded: no neck joint has a degree of freedom.
     assert plant.num_positions() == 7 + 18

@@ -13,9 +13,11 @@ from drake_hiergrasp.sensing.rgbd import FrameError, RgbdFrame, point_cloud
 def test_object_sets_load_with_paper_names():
     training = load_object_set("training")
     assert sorted(n for n, s in training.items() if s.grasp_type == "cylinder") == sorted(
-        ["cetaphil_jar", "wood_cylinder", "maxwell_can", "blue_jar", "paper_roll", "yellow_jar"])
+        ["cetaphil_jar", "wood_cylinder", "maxwell_can", "blue_jar", "paper_roll", "yellow_jar"]
+    )
     assert sorted(n for n, s in training.items() if s.grasp_type == "cuboid") == sorted(
-        ["cube_box", "redtea_box", "bandage_box", "twinings_box", "brillo_box", "tazo_box"])
+        ["cube_box", "redtea_box", "bandage_box", "twinings_box", "brillo_box", "tazo_box"]
+    )
     novel = load_object_set("novel")
     assert len(novel) == 10 and not set(novel) & set(training)
     assert all(s.grasp_type == "distractor" for s in load_object_set("distractors").values())
@@ -26,8 +28,9 @@ def _table_plane_depth(frame: RgbdFrame, top_z: float) -> np.ndarray:
     h, w = frame.depth.shape
     K = frame.K
     cols, rows = np.meshgrid(np.arange(w), np.arange(h))
-    rays_C = np.stack([(cols - K[0, 2]) / K[0, 0], (rows - K[1, 2]) / K[1, 1],
-                       np.ones_like(cols, float)], axis=-1)
+    rays_C = np.stack(
+        [(cols - K[0, 2]) / K[0, 0], (rows - K[1, 2]) / K[1, 1], np.ones_like(cols, float)], axis=-1
+    )
     R = frame.X_WC.rotation().matrix()
     dz = rays_C @ R[2]  # world z component of each ray (per unit optical depth)
     return (top_z - frame.X_WC.translation()[2]) / dz
@@ -99,6 +102,7 @@ def test_frames_validate_sizes_and_dtypes(default_views):
 
 # --- Bad scenes: clear errors naming the field. ------------------------------------------
 
+
 def test_malformed_scenario_yaml_names_the_file(tmp_path):
     bad = tmp_path / "bad.yaml"
     bad.write_text("objects:\n  - {name: redtea_box, xy: [0.6, 0.2], colour: red}\n")
@@ -140,8 +144,10 @@ def test_object_off_the_table():
 
 def test_objects_intersecting():
     s = load_scenario("default")
-    s.objects = [PlacedObject(name="redtea_box", xy=[0.60, 0.20]),
-                 PlacedObject(name="maxwell_can", xy=[0.62, 0.25])]
+    s.objects = [
+        PlacedObject(name="redtea_box", xy=[0.60, 0.20]),
+        PlacedObject(name="maxwell_can", xy=[0.62, 0.25]),
+    ]
     with pytest.raises(SceneError, match="'redtea_box' and 'maxwell_can' intersect"):
         build_scene(s)
     s.objects[1].xy = [0.60, 0.34]  # 14 cm apart: fine

@@ -23,13 +23,17 @@ class GravityCompensation(LeafSystem):
         self._plant = plant
         self._context = plant.CreateDefaultContext()
         self._nq = plant.num_positions()
-        self._v_index = np.array([
-            plant.get_joint_actuator(JointActuatorIndex(i)).joint().velocity_start()
-            for i in range(plant.num_actuators())
-        ], dtype=int)
+        self._v_index = np.array(
+            [
+                plant.get_joint_actuator(JointActuatorIndex(i)).joint().velocity_start()
+                for i in range(plant.num_actuators())
+            ],
+            dtype=int,
+        )
         self.DeclareVectorInputPort("state", plant.num_multibody_states())
-        self.DeclareVectorOutputPort("actuation", BasicVector(plant.num_actuators()),
-                                     self._calc_actuation)
+        self.DeclareVectorOutputPort(
+            "actuation", BasicVector(plant.num_actuators()), self._calc_actuation
+        )
 
     def _calc_actuation(self, context, output):
         x = self.get_input_port(0).Eval(context)

@@ -33,9 +33,9 @@ def add_gravity_compensation(builder: DiagramBuilder, scene) -> GravityCompensat
 def add_constant_joint_command(builder: DiagramBuilder, scene, q_arm, q_hand):
     """Holds R2 at fixed joint positions (PD + gravity); returns the command source."""
     add_gravity_compensation(builder, scene)
-    source = builder.AddSystem(
-        ConstantVectorSource(desired_state(scene.plant, q_arm, q_hand)))
+    source = builder.AddSystem(ConstantVectorSource(desired_state(scene.plant, q_arm, q_hand)))
     source.set_name("joint_command")
-    builder.Connect(source.get_output_port(),
-                    scene.plant.get_desired_state_input_port(scene.r2.model))
+    builder.Connect(
+        source.get_output_port(), scene.plant.get_desired_state_input_port(scene.r2.model)
+    )
     return source

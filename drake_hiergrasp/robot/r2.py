@@ -9,7 +9,6 @@ Frames (monogram notation): W world, H hand frame (R2's ``left_palm``), T thumb 
 I index tip, C the head camera's optical frame (``asus_rgb_optical_frame``).
 """
 
-
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
 
@@ -57,8 +56,13 @@ NECK_JOINTS: tuple[str, ...] = ("r2_neck_joint0", "r2_neck_joint1", "r2_neck_joi
 HAND_FRAME = "left_palm"
 THUMB_TIP = "left_thumb_tip"
 INDEX_TIP = "left_index_tip"
-FINGERTIPS = ("left_thumb_tip", "left_index_tip", "left_middle_tip", "left_ring_tip",
-              "left_little_tip")
+FINGERTIPS = (
+    "left_thumb_tip",
+    "left_index_tip",
+    "left_middle_tip",
+    "left_ring_tip",
+    "left_little_tip",
+)
 WRIST_FRAME = "left_wrist_yaw"
 CAMERA_FRAME = "asus_rgb_optical_frame"
 
@@ -149,8 +153,9 @@ def set_default_r2_positions(plant: MultibodyPlant, r2: R2Handles, config: R2Con
     """Sets the plant's default arm and hand angles from ``config``."""
     if len(config.arm_initial) != 7 or len(config.hand_initial) != 12:
         raise ValueError("r2.arm_initial needs 7 angles and r2.hand_initial 12 (radians)")
-    for joint, q in zip(r2.arm_joints + r2.hand_joints,
-                        list(config.arm_initial) + list(config.hand_initial)):
+    for joint, q in zip(
+        r2.arm_joints + r2.hand_joints, list(config.arm_initial) + list(config.hand_initial)
+    ):
         joint.set_default_angle(q)
     for passive, driver in COUPLED_JOINTS.items():
         plant.GetJointByName(passive, r2.model).set_default_angle(

@@ -77,8 +77,9 @@ def camera_pose_in_world(r2_config: R2Config) -> RigidTransform:
 
 def table_top_height(scenario: Scenario) -> float:
     """World z of the table top: ``height_below_camera`` under the head camera."""
-    return float(camera_pose_in_world(scenario.r2).translation()[2]
-                 - scenario.table.height_below_camera)
+    return float(
+        camera_pose_in_world(scenario.r2).translation()[2] - scenario.table.height_below_camera
+    )
 
 
 def add_table(plant: MultibodyPlant, table: TableConfig, top_z: float) -> None:
@@ -96,9 +97,12 @@ def add_table(plant: MultibodyPlant, table: TableConfig, top_z: float) -> None:
     X_WT = RigidTransform([*table.center_xy, top_z - table.size[2] / 2])
     body = plant.world_body()
     props = ProximityProperties()
-    AddContactMaterial(dissipation=5.0, point_stiffness=1e5,
-                       friction=CoulombFriction(table.friction, table.friction),
-                       properties=props)
+    AddContactMaterial(
+        dissipation=5.0,
+        point_stiffness=1e5,
+        friction=CoulombFriction(table.friction, table.friction),
+        properties=props,
+    )
     AddRigidHydroelasticProperties(0.01, props)
     plant.RegisterCollisionGeometry(body, X_WT, box, "table_collision", props)
     gi = GeometryInstance(X_WT, box, "table_visual")
@@ -112,8 +116,13 @@ def add_table(plant: MultibodyPlant, table: TableConfig, top_z: float) -> None:
     lx, ly = table.size[0] / 2 - 0.04, table.size[1] / 2 - 0.04
     leg = Box(0.04, 0.04, top_z - table.size[2])
     for i, (sx, sy) in enumerate(((1, 1), (1, -1), (-1, 1), (-1, -1))):
-        X_WL = RigidTransform([table.center_xy[0] + sx * lx, table.center_xy[1] + sy * ly,
-                               (top_z - table.size[2]) / 2])
+        X_WL = RigidTransform(
+            [
+                table.center_xy[0] + sx * lx,
+                table.center_xy[1] + sy * ly,
+                (top_z - table.size[2]) / 2,
+            ]
+        )
         plant.RegisterVisualGeometry(body, X_WL, leg, f"table_leg{i}", [0.4, 0.3, 0.2, 1.0])
 
 
@@ -127,18 +136,22 @@ _UPRIGHT_ROTATIONS = {
 }
 
 
-def object_pose_on_table(spec: ObjectSpec, placed: PlacedObject, top_z: float,
-                         where: str = "object") -> RigidTransform:
+def object_pose_on_table(
+    spec: ObjectSpec, placed: PlacedObject, top_z: float, where: str = "object"
+) -> RigidTransform:
     """X_WO of an object resting on the table: ``upright`` axis up, yawed, centred at xy."""
     if placed.upright not in UPRIGHT_AXES:
         raise SceneError(f"{where}: upright '{placed.upright}' must be one of {UPRIGHT_AXES}")
     if spec.shape == "cylinder" and placed.upright not in ("+z", "-z"):
-        raise SceneError(f"{where}: a cylinder must stand upright (+z or -z), "
-                         f"got '{placed.upright}'")
+        raise SceneError(
+            f"{where}: a cylinder must stand upright (+z or -z), got '{placed.upright}'"
+        )
     if len(placed.xy) != 2:
         raise SceneError(f"{where}: xy must be [x, y] (m), got {placed.xy}")
-    R_WO = RotationMatrix.MakeZRotation(np.radians(placed.yaw_deg)) @ _UPRIGHT_ROTATIONS[
-        placed.upright]
+    R_WO = (
+        RotationMatrix.MakeZRotation(np.radians(placed.yaw_deg))
+        @ _UPRIGHT_ROTATIONS[placed.upright]
+    )
     half = spec.half_extents()
     # Height of the centre above the table: half extent along the world-vertical axis.
     up_in_O = R_WO.inverse().multiply(np.array([0.0, 0.0, 1.0]))
@@ -149,8 +162,9 @@ def object_pose_on_table(spec: ObjectSpec, placed: PlacedObject, top_z: float,
 def footprint_corners(spec: ObjectSpec, X_WO: RigidTransform) -> np.ndarray:
     """World xy of the 8 corners of the object's bounding box (4 x 2 after projection)."""
     h = spec.half_extents()
-    corners = np.array([[sx * h[0], sy * h[1], sz * h[2]]
-                        for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)])
+    corners = np.array(
+        [[sx * h[0], sy * h[1], sz * h[2]] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]
+    )
     return (X_WO.multiply(corners.T).T)[:, :2]
 
 
@@ -173,8 +187,9 @@ def add_renderer(scene_graph: SceneGraph, scenario: Scenario) -> None:
         scene_graph.AddRenderer(RENDERER, MakeRenderEngineVtk(params))
 
 
-def exclude_robot_self_collisions(plant: MultibodyPlant, scene_graph: SceneGraph,
-                                  r2: R2Handles) -> None:
+def exclude_robot_self_collisions(
+    plant: MultibodyPlant, scene_graph: SceneGraph, r2: R2Handles
+) -> None:
     """R2's own links never collide with each other (fingers may touch while closing)."""
     ids = []
     for body_index in plant.GetBodyIndices(r2.model):
@@ -184,8 +199,11 @@ def exclude_robot_self_collisions(plant: MultibodyPlant, scene_graph: SceneGraph
     )
 
 
-def build_scene(scenario: Scenario, builder: DiagramBuilder | None = None,
-                plant_config: MultibodyPlantConfig | None = None) -> Scene:
+def build_scene(
+    scenario: Scenario,
+    builder: DiagramBuilder | None = None,
+    plant_config: MultibodyPlantConfig | None = None,
+) -> Scene:
     """Adds the scenario's plant and scene graph to ``builder`` and finalizes the plant.
 
     Raises ``SceneError`` (naming the field) for unknown objects, objects off the table or
@@ -237,16 +255,22 @@ def check_objects_do_not_intersect(scene: Scene, tolerance: float = 1e-4) -> Non
     specs = scene.object_specs
     for a in range(len(names)):
         for b in range(a + 1, len(names)):
-            if _boxes_overlap(specs[names[a]], scene.X_WO_initial[names[a]],
-                              specs[names[b]], scene.X_WO_initial[names[b]], tolerance):
+            if _boxes_overlap(
+                specs[names[a]],
+                scene.X_WO_initial[names[a]],
+                specs[names[b]],
+                scene.X_WO_initial[names[b]],
+                tolerance,
+            ):
                 raise SceneError(
                     f"objects '{names[a]}' and '{names[b]}' intersect at their initial "
                     "poses; move one of them (xy) or turn it (yaw_deg)"
                 )
 
 
-def _boxes_overlap(sa: ObjectSpec, Xa: RigidTransform, sb: ObjectSpec, Xb: RigidTransform,
-                   tol: float) -> bool:
+def _boxes_overlap(
+    sa: ObjectSpec, Xa: RigidTransform, sb: ObjectSpec, Xb: RigidTransform, tol: float
+) -> bool:
     """Exact overlap of two resting objects' shapes in the table plane.
 
     Objects rest on the table, so they intersect iff their footprints (convex polygons:
@@ -298,5 +322,11 @@ def _convex_hull(points: np.ndarray) -> np.ndarray:
     return np.array(lower[:-1] + upper[:-1])
 
 
-__all__ = ["Scene", "add_table", "build_scene", "camera_pose_in_world",
-           "object_pose_on_table", "table_top_height"]
+__all__ = [
+    "Scene",
+    "add_table",
+    "build_scene",
+    "camera_pose_in_world",
+    "object_pose_on_table",
+    "table_top_height",
+]

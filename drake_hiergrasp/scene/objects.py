@@ -14,7 +14,6 @@ An object set file (``models/objects/*.yaml``) looks like::
         texture: {seed: 3, colors: [[0.1, 0.2, 0.6]], text: "Maxwell"}
 """
 
-
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -121,8 +120,7 @@ def validate_object(spec: ObjectSpec, where: str = "object") -> None:
     if not 0.05 <= spec.friction <= 2.0:
         raise SceneError(f"{w}: friction {spec.friction} is out of range (0.05 .. 2)")
     if spec.grasp_type not in ("cuboid", "cylinder", "distractor"):
-        raise SceneError(f"{w}: category '{spec.category}' must be cuboid, cylinder or "
-                         "distractor")
+        raise SceneError(f"{w}: category '{spec.category}' must be cuboid, cylinder or distractor")
     for c in spec.texture.colors:
         if len(c) != 3 or min(c) < 0 or max(c) > 1:
             raise SceneError(f"{w}: texture colour {c} must be 3 numbers in [0, 1]")
@@ -185,12 +183,21 @@ def _unit_inertia(spec: ObjectSpec) -> UnitInertia:
 def _visual_shape(spec: ObjectSpec):
     t = spec.texture
     if spec.shape == "cuboid":
-        return Mesh(str(textures.textured_box_obj(spec.name, t.seed, tuple(spec.size),
-                                                  t.colors or None, t.text)))
+        return Mesh(
+            str(
+                textures.textured_box_obj(
+                    spec.name, t.seed, tuple(spec.size), t.colors or None, t.text
+                )
+            )
+        )
     if spec.shape == "cylinder":
-        return Mesh(str(textures.textured_cylinder_obj(spec.name, t.seed, spec.size[0] / 2,
-                                                       spec.size[1], t.colors or None,
-                                                       t.text)))
+        return Mesh(
+            str(
+                textures.textured_cylinder_obj(
+                    spec.name, t.seed, spec.size[0] / 2, spec.size[1], t.colors or None, t.text
+                )
+            )
+        )
     return _collision_shape(spec)
 
 
@@ -209,8 +216,10 @@ def add_object(plant: MultibodyPlant, spec: ObjectSpec, instance_name: str | Non
     shape = _collision_shape(spec)
     props = ProximityProperties()
     AddContactMaterial(
-        dissipation=5.0, point_stiffness=3e4,
-        friction=CoulombFriction(spec.friction, spec.friction), properties=props,
+        dissipation=5.0,
+        point_stiffness=3e4,
+        friction=CoulombFriction(spec.friction, spec.friction),
+        properties=props,
     )
     AddCompliantHydroelasticProperties(MESH_RESOLUTION_HINT, OBJECT_HYDROELASTIC_MODULUS, props)
     plant.RegisterCollisionGeometry(body, RigidTransform(), shape, f"{name}_collision", props)
@@ -218,8 +227,9 @@ def add_object(plant: MultibodyPlant, spec: ObjectSpec, instance_name: str | Non
     visual = _visual_shape(spec)
     color = spec.texture.colors[0] if spec.texture.colors else [0.7, 0.5, 0.3]
     gi = GeometryInstance(RigidTransform(), visual, f"{name}_visual")
-    illus = MakePhongIllustrationProperties(np.r_[color, 1.0] if not isinstance(
-        visual, Mesh) else np.array([1.0, 1.0, 1.0, 1.0]))
+    illus = MakePhongIllustrationProperties(
+        np.r_[color, 1.0] if not isinstance(visual, Mesh) else np.array([1.0, 1.0, 1.0, 1.0])
+    )
     gi.set_illustration_properties(illus)
     perception = PerceptionProperties()
     if not isinstance(visual, Mesh):  # meshes bring their own material and texture

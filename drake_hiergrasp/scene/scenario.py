@@ -6,7 +6,6 @@ of that. Drake's own config structs are reused: ``CameraConfig`` for the head ca
 ``LightParameter`` for lights and ``MultibodyPlantConfig`` for the physics.
 """
 
-
 import copy
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -63,30 +62,54 @@ def default_lights() -> list[LightParameter]:
     """A key light from the camera's side (lights from behind turn visible faces black)
     and a fill light from above."""
     return [
-        LightParameter(type="directional", color=Rgba(1.0, 0.98, 0.95), intensity=0.8,
-                       direction=[0.0, 0.0, 1.0], frame="camera"),
-        LightParameter(type="directional", color=Rgba(0.95, 0.95, 1.0), intensity=0.6,
-                       direction=[0.3, -0.2, -1.0], frame="world"),
-        LightParameter(type="directional", color=Rgba(1.0, 1.0, 1.0), intensity=0.25,
-                       direction=[-1.0, 0.3, -0.3], frame="world"),
+        LightParameter(
+            type="directional",
+            color=Rgba(1.0, 0.98, 0.95),
+            intensity=0.8,
+            direction=[0.0, 0.0, 1.0],
+            frame="camera",
+        ),
+        LightParameter(
+            type="directional",
+            color=Rgba(0.95, 0.95, 1.0),
+            intensity=0.6,
+            direction=[0.3, -0.2, -1.0],
+            frame="world",
+        ),
+        LightParameter(
+            type="directional",
+            color=Rgba(1.0, 1.0, 1.0),
+            intensity=0.25,
+            direction=[-1.0, 0.3, -0.3],
+            frame="world",
+        ),
     ]
 
 
 def default_camera() -> CameraConfig:
     """Asus Xtion-like: 640x480, 57 deg horizontal field of view, depth 0.1 .. 5 m."""
     return CameraConfig(
-        name="head_camera", width=640, height=480,
+        name="head_camera",
+        width=640,
+        height=480,
         focal=CameraConfig.FovDegrees(x=57.0),
-        clipping_near=0.01, clipping_far=10.0, z_near=0.1, z_far=5.0,
-        renderer_name="vtk", background=Rgba(0.55, 0.6, 0.65, 1.0),
-        rgb=True, depth=True, label=True,
+        clipping_near=0.01,
+        clipping_far=10.0,
+        z_near=0.1,
+        z_far=5.0,
+        renderer_name="vtk",
+        background=Rgba(0.55, 0.6, 0.65, 1.0),
+        rgb=True,
+        depth=True,
+        label=True,
     )
 
 
 def default_plant_config() -> MultibodyPlantConfig:
     """Discrete SAP plant (needed for the hand's couplers) with hydroelastic contact."""
     return MultibodyPlantConfig(
-        time_step=0.002, discrete_contact_approximation="sap",
+        time_step=0.002,
+        discrete_contact_approximation="sap",
         contact_model="hydroelastic_with_fallback",
     )
 
@@ -109,8 +132,9 @@ class Scenario:
     """Seed recorded with the scene (the dataset generator draws poses and lights from it)."""
 
 
-def load_scenario(filename: str | Path | None = None, text: str | None = None,
-                  defaults: Scenario | None = None) -> Scenario:
+def load_scenario(
+    filename: str | Path | None = None, text: str | None = None, defaults: Scenario | None = None
+) -> Scenario:
     """A scenario from the dataclass defaults, then ``filename``, then YAML ``text``.
 
     A bare name (``"default"``) means ``models/scenarios/<name>.scenario.yaml``.

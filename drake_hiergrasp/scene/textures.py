@@ -68,8 +68,16 @@ def _label_face(rng, palette, text: str, w: int, h: int, kind: str) -> np.ndarra
     label = text.upper()[:10]
     scale = min(1.6, 0.9 * w / max(1, 22 * len(label)))
     size = cv2.getTextSize(label, font, scale, 2)[0]
-    cv2.putText(img, label, ((w - size[0]) // 2, band_y + (band_h + size[1]) // 2), font,
-                scale, c2 if kind == "front" else bg, 2, cv2.LINE_AA)
+    cv2.putText(
+        img,
+        label,
+        ((w - size[0]) // 2, band_y + (band_h + size[1]) // 2),
+        font,
+        scale,
+        c2 if kind == "front" else bg,
+        2,
+        cv2.LINE_AA,
+    )
     cx, cy = int(rng.uniform(0.3, 0.7) * w), int(rng.uniform(0.62, 0.75) * h)
     r = int(rng.uniform(0.12, 0.18) * min(w, h))
     if kind == "front":
@@ -96,9 +104,7 @@ def _save_png(img_rgb: np.ndarray, path: Path) -> None:
 def _write_obj(path: Path, png: Path, vertices, uvs, normals, faces) -> None:
     """faces: lists of (vertex, uv, normal) 0-based index triples."""
     mtl = path.with_suffix(".mtl")
-    mtl.write_text(
-        f"newmtl label\nKa 1 1 1\nKd 1 1 1\nKs 0.1 0.1 0.1\nNs 10\nmap_Kd {png.name}\n"
-    )
+    mtl.write_text(f"newmtl label\nKa 1 1 1\nKd 1 1 1\nKs 0.1 0.1 0.1\nNs 10\nmap_Kd {png.name}\n")
     lines = [f"mtllib {mtl.name}", "usemtl label"]
     lines += [f"v {x:.6f} {y:.6f} {z:.6f}" for x, y, z in vertices]
     lines += [f"vt {u:.6f} {v:.6f}" for u, v in uvs]
@@ -111,8 +117,13 @@ def _key(*parts) -> str:
     return hashlib.sha256(repr(parts).encode()).hexdigest()[:16]
 
 
-def textured_box_obj(name: str, seed: int, size: tuple[float, float, float],
-                     colors: list[list[float]] | None = None, text: str = "") -> Path:
+def textured_box_obj(
+    name: str,
+    seed: int,
+    size: tuple[float, float, float],
+    colors: list[list[float]] | None = None,
+    text: str = "",
+) -> Path:
     """A box of ``size`` (x, y, z metres, centred) as an OBJ with a per-face atlas texture.
 
     -x is the front face (brand label and barcode; it faces the robot at yaw 0), +x the
@@ -127,8 +138,9 @@ def textured_box_obj(name: str, seed: int, size: tuple[float, float, float],
     atlas = np.zeros((2 * CELL, 3 * CELL, 3), np.uint8)
     kinds = {"-x": "front", "+x": "back", "+y": "side", "-y": "side", "+z": "top", "-z": "top"}
     for face, (col, row) in _BOX_CELLS.items():
-        atlas[row * CELL:(row + 1) * CELL, col * CELL:(col + 1) * CELL] = _label_face(
-            rng, palette, text or name, CELL, CELL, kinds[face])
+        atlas[row * CELL : (row + 1) * CELL, col * CELL : (col + 1) * CELL] = _label_face(
+            rng, palette, text or name, CELL, CELL, kinds[face]
+        )
     png = folder / f"{name}.png"
     _save_png(atlas, png)
 
@@ -159,9 +171,15 @@ def textured_box_obj(name: str, seed: int, size: tuple[float, float, float],
     return obj
 
 
-def textured_cylinder_obj(name: str, seed: int, radius: float, height: float,
-                          colors: list[list[float]] | None = None, text: str = "",
-                          segments: int = 48) -> Path:
+def textured_cylinder_obj(
+    name: str,
+    seed: int,
+    radius: float,
+    height: float,
+    colors: list[list[float]] | None = None,
+    text: str = "",
+    segments: int = 48,
+) -> Path:
     """A cylinder (axis +z, centred) as an OBJ: a label wrapped round the side, plain caps."""
     folder = cache_dir("objects", _key("cyl", name, seed, radius, height, colors, text, 3))
     obj = folder / f"{name}.obj"
@@ -172,10 +190,13 @@ def textured_cylinder_obj(name: str, seed: int, radius: float, height: float,
     circumference_px = 4 * CELL
     side_h = 2 * CELL
     # The label: front art on half of the circumference, back art on the other half.
-    side = np.concatenate([
-        _label_face(rng, palette, text or name, circumference_px // 2, side_h, "front"),
-        _label_face(rng, palette, text or name, circumference_px // 2, side_h, "back"),
-    ], axis=1)
+    side = np.concatenate(
+        [
+            _label_face(rng, palette, text or name, circumference_px // 2, side_h, "front"),
+            _label_face(rng, palette, text or name, circumference_px // 2, side_h, "back"),
+        ],
+        axis=1,
+    )
     cap = _label_face(rng, palette, "", CELL, CELL, "top")
     cap_col = np.concatenate([cap, np.zeros_like(cap)], axis=0)  # 2 CELL tall
     atlas = np.concatenate([side, cap_col], axis=1)  # (2 CELL) x (5 CELL)
@@ -207,13 +228,15 @@ def textured_cylinder_obj(name: str, seed: int, radius: float, height: float,
         for i in range(segments):
             a = 2 * np.pi * i / segments
             vertices.append((radius * np.cos(a), radius * np.sin(a), z))
-            uvs.append((u_side + (0.5 + 0.5 * np.cos(a)) * (1 - u_side),
-                        0.75 + 0.25 * np.sin(a)))
+            uvs.append((u_side + (0.5 + 0.5 * np.cos(a)) * (1 - u_side), 0.75 + 0.25 * np.sin(a)))
             ring.append(len(vertices) - 1)
         for i in range(segments):
             a, b = ring[i], ring[(i + 1) % segments]
-            tri = [(center, center, n), (a, a, n), (b, b, n)] if sign > 0 else [
-                (center, center, n), (b, b, n), (a, a, n)]
+            tri = (
+                [(center, center, n), (a, a, n), (b, b, n)]
+                if sign > 0
+                else [(center, center, n), (b, b, n), (a, a, n)]
+            )
             faces.append(tri)
     _write_obj(obj, png, vertices, uvs, normals, faces)
     return obj

@@ -44,20 +44,28 @@ class FrameError(ValueError):
 def validate_frame(color: np.ndarray, depth: np.ndarray, K: np.ndarray) -> None:
     """Raises ``FrameError`` for wrong shapes or dtypes, mismatched sizes, bad intrinsics."""
     if not isinstance(color, np.ndarray) or color.ndim != 3 or color.shape[2] != 3:
-        raise FrameError(f"color must be an (H, W, 3) RGB array, got shape "
-                         f"{getattr(color, 'shape', None)}")
+        raise FrameError(
+            f"color must be an (H, W, 3) RGB array, got shape {getattr(color, 'shape', None)}"
+        )
     if color.dtype != np.uint8:
-        raise FrameError(f"color must be uint8 (0..255), got {color.dtype}; convert with "
-                         "(img * 255).astype(np.uint8) if it is float in [0, 1]")
+        raise FrameError(
+            f"color must be uint8 (0..255), got {color.dtype}; convert with "
+            "(img * 255).astype(np.uint8) if it is float in [0, 1]"
+        )
     if not isinstance(depth, np.ndarray) or depth.ndim != 2:
-        raise FrameError(f"depth must be an (H, W) array in metres, got shape "
-                         f"{getattr(depth, 'shape', None)}")
+        raise FrameError(
+            f"depth must be an (H, W) array in metres, got shape {getattr(depth, 'shape', None)}"
+        )
     if depth.dtype not in (np.float32, np.float64):
-        raise FrameError(f"depth must be float metres, got {depth.dtype}; a uint16 depth "
-                         "image needs dividing by its depth scale (e.g. 1000 or 5000)")
+        raise FrameError(
+            f"depth must be float metres, got {depth.dtype}; a uint16 depth "
+            "image needs dividing by its depth scale (e.g. 1000 or 5000)"
+        )
     if depth.shape != color.shape[:2]:
-        raise FrameError(f"color {color.shape[:2]} and depth {depth.shape} differ in size; "
-                         "register the depth image to the color camera first")
+        raise FrameError(
+            f"color {color.shape[:2]} and depth {depth.shape} differ in size; "
+            "register the depth image to the color camera first"
+        )
     K = np.asarray(K)
     if K.shape != (3, 3) or not np.isfinite(K).all() or K[0, 0] <= 0 or K[1, 1] <= 0:
         raise FrameError(f"intrinsics K must be a 3x3 matrix with positive fx, fy, got {K}")
@@ -69,8 +77,12 @@ def intrinsics_matrix(config: CameraConfig) -> np.ndarray:
     return np.array([[config.focal_x(), 0, cx], [0, config.focal_y(), cy], [0, 0, 1.0]])
 
 
-def add_rgbd_sensor(builder: DiagramBuilder, scene, config: CameraConfig | None = None,
-                    parent_frame: str = CAMERA_FRAME) -> RgbdSensor:
+def add_rgbd_sensor(
+    builder: DiagramBuilder,
+    scene,
+    config: CameraConfig | None = None,
+    parent_frame: str = CAMERA_FRAME,
+) -> RgbdSensor:
     """Adds Drake's ``RgbdSensor`` on R2's head camera frame (or ``parent_frame``).
 
     Ports: ``color_image``, ``depth_image_32f``, ``label_image``, ``body_pose_in_world``.
@@ -88,8 +100,9 @@ def add_rgbd_sensor(builder: DiagramBuilder, scene, config: CameraConfig | None 
     return sensor
 
 
-def add_fixed_camera(builder: DiagramBuilder, scene, X_WB: RigidTransform,
-                     config: CameraConfig, name: str) -> RgbdSensor:
+def add_fixed_camera(
+    builder: DiagramBuilder, scene, X_WB: RigidTransform, config: CameraConfig, name: str
+) -> RgbdSensor:
     """A camera welded to the world (for overview pictures); B is its optical frame."""
     color_camera, depth_camera = config.MakeCameras()
     world_id = scene.scene_graph.world_frame_id()
@@ -109,8 +122,9 @@ def read_frame(sensor: RgbdSensor, sensor_context: Context, config: CameraConfig
     return RgbdFrame(color, depth, intrinsics_matrix(config), X_WC, label.astype(np.int32))
 
 
-def point_cloud(depth: np.ndarray, K: np.ndarray, X_WC: RigidTransform | None = None,
-                stride: int = 1) -> tuple[np.ndarray, np.ndarray]:
+def point_cloud(
+    depth: np.ndarray, K: np.ndarray, X_WC: RigidTransform | None = None, stride: int = 1
+) -> tuple[np.ndarray, np.ndarray]:
     """Back-projects valid depth pixels to 3D.
 
     Returns ``(points, pixels)``: (N, 3) float points in the camera frame C, or in the world
@@ -139,8 +153,14 @@ def check_camera_sees_table(scene) -> None:
     X_WC = frame.CalcPoseInWorld(plant.CreateDefaultContext()) @ cfg.X_PB.GetDeterministicValue()
     K = intrinsics_matrix(cfg)
     cols, rows = np.meshgrid(np.linspace(0, cfg.width - 1, 33), np.linspace(0, cfg.height - 1, 25))
-    rays_C = np.stack([(cols.ravel() - K[0, 2]) / K[0, 0], (rows.ravel() - K[1, 2]) / K[1, 1],
-                       np.ones(cols.size)], axis=1)
+    rays_C = np.stack(
+        [
+            (cols.ravel() - K[0, 2]) / K[0, 0],
+            (rows.ravel() - K[1, 2]) / K[1, 1],
+            np.ones(cols.size),
+        ],
+        axis=1,
+    )
     rays_W = X_WC.rotation().multiply(rays_C.T).T
     o = X_WC.translation()
     down = rays_W[:, 2] < -1e-9

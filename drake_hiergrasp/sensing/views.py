@@ -27,8 +27,13 @@ def look_at(eye, target, up=(0.0, 0.0, 1.0)) -> RigidTransform:
     return RigidTransform(RotationMatrix(np.stack([x, y, z], axis=1)), eye)
 
 
-OVERVIEW_CAMERA = CameraConfig(width=960, height=720, focal=CameraConfig.FovDegrees(y=45.0),
-                               renderer_name="vtk", name="overview")
+OVERVIEW_CAMERA = CameraConfig(
+    width=960,
+    height=720,
+    focal=CameraConfig.FovDegrees(y=45.0),
+    renderer_name="vtk",
+    name="overview",
+)
 
 
 @dataclass
@@ -42,8 +47,9 @@ class SceneViews:
     files: dict[str, Path]
 
 
-def render_scenario(scenario: Scenario, out_dir: Path | None = None,
-                    meshcat: bool = True) -> SceneViews:
+def render_scenario(
+    scenario: Scenario, out_dir: Path | None = None, meshcat: bool = True
+) -> SceneViews:
     """Builds the scene, renders the head camera and an overview, optionally writes files.
 
     Files (when ``out_dir`` is given): ``head_color.png``, ``head_depth.png`` (colour-mapped),
@@ -66,16 +72,21 @@ def render_scenario(scenario: Scenario, out_dir: Path | None = None,
     t0 = time.perf_counter()
     frame = read_frame(head, head_context, scenario.camera)
     render_seconds = time.perf_counter() - t0
-    overview_rgb = overview.color_image_output_port().Eval(
-        overview.GetMyContextFromRoot(context)).data[:, :, :3].copy()
+    overview_rgb = (
+        overview.color_image_output_port()
+        .Eval(overview.GetMyContextFromRoot(context))
+        .data[:, :, :3]
+        .copy()
+    )
 
     files: dict[str, Path] = {}
     if out_dir is not None:
         out_dir = Path(out_dir)
         out_dir.mkdir(parents=True, exist_ok=True)
         files["head_color"] = vis.write_png(out_dir / "head_color.png", frame.color)
-        files["head_depth"] = vis.write_png(out_dir / "head_depth.png",
-                                            vis.depth_to_color(frame.depth))
+        files["head_depth"] = vis.write_png(
+            out_dir / "head_depth.png", vis.depth_to_color(frame.depth)
+        )
         np.save(out_dir / "head_depth.npy", frame.depth)
         files["head_depth_npy"] = out_dir / "head_depth.npy"
         files["overview"] = vis.write_png(out_dir / "overview.png", overview_rgb)
