@@ -13,10 +13,11 @@ from pathlib import Path
 
 import click
 
+from drake_hiergrasp.dataset.store import DatasetError
 from drake_hiergrasp.scene.objects import SceneError
 from drake_hiergrasp.sensing.rgbd import FrameError
 
-USER_ERRORS = (SceneError, FrameError, FileNotFoundError, FileExistsError, ValueError)
+USER_ERRORS = (SceneError, FrameError, DatasetError, FileNotFoundError, FileExistsError, ValueError)
 
 
 def _fresh_dir(out: Path | None, stem: str, force: bool) -> Path:
@@ -109,6 +110,69 @@ def demo(ctx: click.Context, out: Path | None, force: bool) -> None:
     """
     out = _fresh_dir(out, "demo", force)
     ctx.invoke(render, scenario_name="default", overrides=None, out=out, force=True, meshcat=True)
+
+
+DEFAULT_DATASET = Path("data") / "r2_grasps.h5"
+DEFAULT_SMALL_DATASET = Path("data") / "r2_grasps_small.h5"
+
+
+@cli.group()
+def dataset() -> None:
+    """Build or inspect the R2 grasping dataset (HDF5)."""
+
+
+@dataset.command("build")
+@click.option(
+    "--small",
+    is_flag=True,
+    help="A small dataset (4 objects x 3 records, 4 clutter, 2 novel) for tests.",
+)
+@click.option(
+    "--out",
+    type=click.Path(path_type=Path),
+    default=None,
+    help=f"Dataset file (default: {DEFAULT_DATASET}, or {DEFAULT_SMALL_DATASET} with --small).",
+)
+@click.option("--seed", type=int, default=2017, show_default=True)
+@click.option("--force", is_flag=True, help="Replace an existing dataset file.")
+def dataset_build(small: bool, out: Path | None, seed: int, force: bool) -> None:
+    """Render scenes and solve demonstrated grasps: 120 single-object records (12 objects
+    x 10), 24 cluttered scenes and 50 novel-object scenes."""
+    from drake_hiergrasp.dataset.generate import DatasetConfig, generate, small_config
+
+    config = small_config(seed) if small else DatasetConfig(seed=seed)
+    out = out or (DEFAULT_SMALL_DATASET if small else DEFAULT_DATASET)
+    summary = generate(config, out, overwrite=force)
+    click.echo(
+        f"wrote {summary['records']} records to {summary['path']} in "
+        f"{summary['seconds']:.0f} s (IK solved on the first try for "
+        f"{100 * summary['ik_first_try_rate']:.0f} % of the grasps)"
+    )
+
+
+@dataset.command("inspect")
+@click.argument("path", type=click.Path(path_type=Path), default=DEFAULT_DATASET)
+@click.option(
+    "--out",
+    type=click.Path(path_type=Path),
+    default=None,
+    help="Folder for the contact sheets (default: a new results/inspect-<time>).",
+)
+@click.option("--force", is_flag=True, help="Allow writing into a non-empty --out.")
+def dataset_inspect(path: Path, out: Path | None, force: bool) -> None:
+    """Counts per split and object, and contact sheets (PNG) of a dataset's images with
+    the demonstrated hand (red), thumb (green) and index (blue) points."""
+    from drake_hiergrasp.dataset.inspect import inspect
+
+    out = _fresh_dir(out, "inspect", force)
+    summary = inspect(path, out)
+    click.echo(summary["table"])
+    click.echo(
+        f"{summary['records']} records, {summary['size_mb']:.0f} MB; deepest "
+        f"penetration {-summary['min_distance_mm']:.1f} mm"
+    )
+    for f in summary["files"].values():
+        click.echo(f"  {f}")
 
 
 def main(argv: list[str] | None = None) -> int:

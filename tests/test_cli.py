@@ -31,3 +31,29 @@ def test_demo_writes_head_view_overview_and_meshcat_html(tmp_path, capsys):
     html = (out / "scene.html").read_text()
     assert "<html" in html.lower() and len(html) > 10000
     assert (out / "overview.png").exists() and (out / "head_color.png").exists()
+
+
+@pytest.mark.slow
+def test_dataset_build_and_inspect(tmp_path, capsys):
+    path = tmp_path / "small.h5"
+    assert main(["dataset", "build", "--small", "--out", str(path)]) == 0
+    assert "wrote 18 records" in capsys.readouterr().out
+    assert main(["dataset", "build", "--small", "--out", str(path)]) == 2
+    assert "already exists" in capsys.readouterr().err
+    out = tmp_path / "inspect"
+    assert main(["dataset", "inspect", str(path), "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "| **single** | | | **12** |" in text
+    assert (out / "contact_sheet_single.png").exists()
+
+
+def test_dataset_inspect_of_a_missing_or_broken_file(tmp_path, capsys):
+    assert (
+        main(["dataset", "inspect", str(tmp_path / "none.h5"), "--out", str(tmp_path / "o")]) == 2
+    )
+    assert "no dataset" in capsys.readouterr().err
+    bad = tmp_path / "bad.h5"
+    bad.write_bytes(b"not an hdf5 file at all" * 100)
+    assert main(["dataset", "inspect", str(bad), "--out", str(tmp_path / "o2")]) == 2
+    err = capsys.readouterr().err
+    assert "cannot read dataset" in err and "Traceback" not in err

@@ -74,9 +74,10 @@ ARM_READY_POSE = np.array([0.87, -1.4, -1.83, -2.44, 1.4, 0.0, 0.0])
 class R2Config:
     """How R2 is set up in a scene."""
 
-    neck_deg: list[float] = field(default_factory=lambda: [-30.0, 0.0, -20.9])
+    neck_deg: list[float] = field(default_factory=lambda: [-32.0, 16.5, -20.9])
     """Neck joints 0 (lower pitch), 1 (yaw), 2 (upper pitch) [deg], welded at this pose.
-    The default tilts the head camera 55 deg down, as in the paper."""
+    The default tilts the head camera 55 deg down, as in the paper, and turns it 27 deg
+    toward the left hand's working area on the table."""
 
     arm_initial: list[float] = field(default_factory=lambda: ARM_READY_POSE.tolist())
     """Initial left-arm joint angles [rad] (default: R2's ready pose)."""

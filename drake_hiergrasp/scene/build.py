@@ -203,8 +203,12 @@ def build_scene(
     scenario: Scenario,
     builder: DiagramBuilder | None = None,
     plant_config: MultibodyPlantConfig | None = None,
+    weld_objects: bool = False,
 ) -> Scene:
     """Adds the scenario's plant and scene graph to ``builder`` and finalizes the plant.
+
+    With ``weld_objects`` the objects are welded at their poses (for planning: inverse
+    kinematics then has only R2's joints as decision variables).
 
     Raises ``SceneError`` (naming the field) for unknown objects, objects off the table or
     intersecting each other, and a camera that does not see the table.
@@ -231,7 +235,10 @@ def build_scene(
         X_WO = object_pose_on_table(spec, placed, top_z, where)
         _check_on_table(instance, spec, X_WO, scenario.table)
         body = add_object(plant, spec, instance)
-        plant.SetDefaultFloatingBaseBodyPose(body, X_WO)
+        if weld_objects:
+            plant.WeldFrames(plant.world_frame(), body.body_frame(), X_WO)
+        else:
+            plant.SetDefaultFloatingBaseBodyPose(body, X_WO)
         scene.object_specs[instance] = spec
         scene.object_bodies[instance] = body
         scene.X_WO_initial[instance] = X_WO
@@ -255,7 +262,7 @@ def check_objects_do_not_intersect(scene: Scene, tolerance: float = 1e-4) -> Non
     specs = scene.object_specs
     for a in range(len(names)):
         for b in range(a + 1, len(names)):
-            if _boxes_overlap(
+            if boxes_overlap(
                 specs[names[a]],
                 scene.X_WO_initial[names[a]],
                 specs[names[b]],
@@ -268,7 +275,7 @@ def check_objects_do_not_intersect(scene: Scene, tolerance: float = 1e-4) -> Non
                 )
 
 
-def _boxes_overlap(
+def boxes_overlap(
     sa: ObjectSpec, Xa: RigidTransform, sb: ObjectSpec, Xb: RigidTransform, tol: float
 ) -> bool:
     """Exact overlap of two resting objects' shapes in the table plane.

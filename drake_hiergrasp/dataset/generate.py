@@ -1,0 +1,438 @@
+"""Generating the R2 grasping dataset (paper Section V) in Drake.
+
+For each training object: ``records_per_object`` scenes with the object at a random pose in
+the working area (position, yaw; cuboids also turned around or laid on another face) under
+random lighting (direction, intensity, colour), each rendered by R2's head camera and
+given a demonstrated grasp solved by IK (``demonstration.py``). Then cluttered scenes (one
+target cylinder or cuboid among 3-6 distractors, some touching it or standing in front of
+it) and scenes of the novel objects. Everything is drawn from one seed: the same seed gives
+identical arrays.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+
+import numpy as np
+from pydrake.geometry import LightParameter, Rgba
+from tqdm import tqdm
+
+from drake_hiergrasp.dataset.demonstration import (
+    DemonstrationSolver,
+    GraspRule,
+    grasp_targets,
+)
+from drake_hiergrasp.dataset.store import DatasetWriter, GraspRecord
+from drake_hiergrasp.robot.r2 import HAND_FRAME, INDEX_TIP, THUMB_TIP
+from drake_hiergrasp.scene.build import (
+    boxes_overlap,
+    build_scene,
+    camera_pose_in_world,
+    object_pose_on_table,
+)
+from drake_hiergrasp.scene.objects import SceneError, load_object_set
+from drake_hiergrasp.scene.scenario import PlacedObject, Scenario, load_scenario
+from drake_hiergrasp.sensing.rgbd import add_rgbd_sensor, read_frame
+
+SPLITS = ("single", "clutter", "novel")
+MIN_OBJECT_PIXELS = 400
+
+
+@dataclass
+class LightingRanges:
+    """Ranges the lights of each scene are drawn from."""
+
+    key_intensity: list[float] = field(default_factory=lambda: [0.45, 1.0])
+    """Key light (from the camera's side), intensity range."""
+    key_off_axis: float = 0.5
+    """Key light direction: (dx, dy, 1) in the camera frame, |dx|, |dy| up to this."""
+    fill_intensity: list[float] = field(default_factory=lambda: [0.15, 0.7])
+    """Fill light from above (world frame, random azimuth), intensity range."""
+    warmth: list[float] = field(default_factory=lambda: [-1.0, 1.0])
+    """Colour temperature: -1 cool (bluish) .. +1 warm (orange)."""
+
+
+@dataclass
+class DatasetConfig:
+    """What to generate. Defaults are the paper's dataset: 12 x 10 + 24 clutter."""
+
+    seed: int = 2017
+    records_per_object: int = 10
+    clutter_per_type: int = 12
+    novel_per_object: int = 5
+    objects: list[str] = field(default_factory=list)
+    """Training objects to use (empty: all of ``training``)."""
+    novel_objects: list[str] = field(default_factory=list)
+    """Novel objects to use (empty: all of ``novel``)."""
+    distractors: list[int] = field(default_factory=lambda: [3, 6])
+    """Number of distractors per clutter scene, inclusive range."""
+    yaw_range_deg: list[float] = field(default_factory=lambda: [-35.0, 35.0])
+    turn_around_probability: float = 0.3
+    """Cuboids: chance of showing their back face to the camera (yaw + 180 deg)."""
+    cuboid_uprights: list[str] = field(default_factory=lambda: ["+z", "-z", "+y"])
+    """Faces a cuboid may rest on (all keep its front-back depth horizontal)."""
+    max_cuboid_height: float = 0.16
+    """A cuboid is not laid on a face that makes it taller than this (m)."""
+    lighting: LightingRanges = field(default_factory=LightingRanges)
+    rule: GraspRule = field(default_factory=GraspRule)
+    max_pose_tries: int = 25
+    """Poses drawn per record before giving up (unreachable, invisible or colliding)."""
+
+
+def small_config(seed: int = 2017) -> DatasetConfig:
+    """A small dataset for tests and the demo: 2 objects per type x 3 records, 2 clutter
+    scenes per type, 1 scene per novel object of 2."""
+    return DatasetConfig(
+        seed=seed,
+        records_per_object=3,
+        clutter_per_type=2,
+        novel_per_object=1,
+        objects=["maxwell_can", "blue_jar", "redtea_box", "tazo_box"],
+        novel_objects=["tumbler", "cracker_box"],
+    )
+
+
+def sample_lights(rng: np.random.Generator, ranges: LightingRanges) -> list[LightParameter]:
+    """A key light from the camera's side and a fill light from above, randomised."""
+    w = rng.uniform(*ranges.warmth)
+    tint = Rgba(min(1.0, 1 + 0.15 * w), 1 - 0.05 * abs(w), min(1.0, 1 - 0.25 * w))
+    dx, dy = rng.uniform(-ranges.key_off_axis, ranges.key_off_axis, 2)
+    az = rng.uniform(0, 2 * np.pi)
+    return [
+        LightParameter(
+            type="directional",
+            color=tint,
+            frame="camera",
+            intensity=float(rng.uniform(*ranges.key_intensity)),
+            direction=[float(dx), float(dy), 1.0],
+        ),
+        LightParameter(
+            type="directional",
+            color=Rgba(1, 1, 1),
+            frame="world",
+            intensity=float(rng.uniform(*ranges.fill_intensity)),
+            direction=[float(np.cos(az)), float(np.sin(az)), -2.0],
+        ),
+    ]
+
+
+def lights_as_dicts(lights: list[LightParameter]) -> list[dict]:
+    return [
+        {
+            "type": lt.type,
+            "frame": lt.frame,
+            "intensity": lt.intensity,
+            "direction": np.asarray(lt.direction).tolist(),
+            "color": [lt.color.r(), lt.color.g(), lt.color.b()],
+        }
+        for lt in lights
+    ]
+
+
+@dataclass
+class _Job:
+    split: str
+    target: str
+    index: int
+    seed: list[int]
+
+
+def plan_jobs(config: DatasetConfig) -> list[_Job]:
+    """The records to generate, in order, each with its own seed."""
+    training = load_object_set("training")
+    names = config.objects or list(training)
+    for n in names:
+        if n not in training:
+            raise SceneError(f"dataset objects: '{n}' is not a training object")
+    novel_names = config.novel_objects or list(load_object_set("novel"))
+    jobs = []
+    for i, name in enumerate(names):
+        for k in range(config.records_per_object):
+            jobs.append(_Job("single", name, k, [config.seed, 0, i, k]))
+    for t, grasp_type in enumerate(("cylinder", "cuboid")):
+        typed = [n for n in names if training[n].grasp_type == grasp_type]
+        for k in range(config.clutter_per_type if typed else 0):
+            jobs.append(_Job("clutter", typed[k % len(typed)], k, [config.seed, 1, t, k]))
+    for i, name in enumerate(novel_names):
+        for k in range(config.novel_per_object):
+            jobs.append(_Job("novel", name, k, [config.seed, 2, i, k]))
+    return jobs
+
+
+class DatasetGenerator:
+    """Turns jobs into records (render, demonstrate, measure)."""
+
+    def __init__(self, config: DatasetConfig, base: Scenario | None = None):
+        self.config = config
+        self.base = base or load_scenario("default")
+        self.training = load_object_set("training")
+        self.novel = load_object_set("novel")
+        self.distractors = load_object_set("distractors")
+        self.X_WC = camera_pose_in_world(self.base.r2)
+        self.warm: dict = {}
+        self.first_try = []  # per IK problem: solved on its first attempt?
+
+    # -- poses -------------------------------------------------------------------------
+    def _resting_pose(self, rng, spec) -> PlacedObject:
+        cfg = self.config
+        x0, x1, y0, y1 = self.base.table.working_area
+        yaw = float(rng.uniform(*cfg.yaw_range_deg))
+        upright = "+z"
+        if spec.grasp_type == "cuboid":
+            if rng.uniform() < cfg.turn_around_probability:
+                yaw += 180.0
+            allowed = [u for u in cfg.cuboid_uprights if _height(spec, u) <= cfg.max_cuboid_height]
+            upright = str(rng.choice(allowed or ["+z"]))
+        return PlacedObject(
+            name=spec.name,
+            xy=[float(rng.uniform(x0, x1)), float(rng.uniform(y0, y1))],
+            yaw_deg=yaw,
+            upright=upright,
+        )
+
+    def _clutter(self, rng, target: PlacedObject, target_spec) -> list[PlacedObject]:
+        """3-6 distractors around the target: one may touch it, one may stand in front of
+        it (between it and the camera); none blocks the side the hand grasps from."""
+        lo, hi = self.config.distractors
+        n = int(rng.integers(lo, hi + 1))
+        names = list(self.distractors)
+        X_WT = object_pose_on_table(target_spec, target, 0.0)
+        footprints = [(target_spec, X_WT)]
+        r_t = float(np.max(target_spec.half_extents()[:2]))
+        # Directions (angles in the table plane) as seen from the camera.
+        right = self.X_WC.rotation().matrix()[:2, 0]
+        hand_side = np.arctan2(*(right if target_spec.grasp_type == "cylinder" else -right)[::-1])
+        toward_camera = np.arctan2(*(self.X_WC.translation()[:2] - target.xy)[::-1])
+        table = self.base.table
+        lo_xy = np.array(table.center_xy) - np.array(table.size[:2]) / 2 + 0.05
+        hi_xy = np.array(table.center_xy) + np.array(table.size[:2]) / 2 - 0.05
+        placed = []
+        for k in range(n):
+            spec = self.distractors[str(rng.choice(names))]
+            r_d = float(np.max(spec.half_extents()[:2]))
+            for _ in range(30):
+                mode = rng.uniform()
+                if k == 0 and mode < 0.5:  # touching the target
+                    gap, angle = rng.uniform(0.0, 0.004), rng.uniform(0, 2 * np.pi)
+                elif k == 1 and mode < 0.6:  # in front of it, partly occluding
+                    gap = rng.uniform(0.005, 0.04)
+                    angle = toward_camera + rng.uniform(-0.5, 0.5)
+                else:
+                    gap, angle = rng.uniform(0.01, 0.12), rng.uniform(0, 2 * np.pi)
+                off = (angle - hand_side + np.pi) % (2 * np.pi) - np.pi
+                if abs(off) < np.radians(60) and gap < 0.15:
+                    continue  # keep the hand's side free
+                d = r_t + r_d + gap
+                xy = np.array(target.xy) + d * np.array([np.cos(angle), np.sin(angle)])
+                if (xy < lo_xy).any() or (xy > hi_xy).any():
+                    continue
+                cand = PlacedObject(
+                    name=spec.name,
+                    xy=[float(v) for v in xy],
+                    yaw_deg=float(rng.uniform(0, 360)),
+                    instance_name=f"{spec.name}_{k}",
+                )
+                X = object_pose_on_table(spec, cand, 0.0)
+                if any(boxes_overlap(spec, X, s2, X2, 1e-4) for s2, X2 in footprints):
+                    continue
+                footprints.append((spec, X))
+                placed.append(cand)
+                break
+        return placed
+
+    # -- one record ----------------------------------------------------------------------
+    def make_record(self, job: _Job) -> GraspRecord:
+        """Draws poses until the object is visible and a demonstration exists."""
+        rng = np.random.default_rng(job.seed)
+        specs = self.novel if job.split == "novel" else self.training
+        spec = specs[job.target]
+        last_error = "no pose tried"
+        for attempt in range(self.config.max_pose_tries):
+            target = self._resting_pose(rng, spec)
+            others = self._clutter(rng, target, spec) if job.split == "clutter" else []
+            scenario = dataclasses.replace(
+                self.base,
+                object_set="",
+                objects=[target] + others,
+                lights=sample_lights(rng, self.config.lighting),
+                seed=int(np.random.SeedSequence(job.seed).generate_state(1)[0]),
+            )
+            try:
+                record = self._try_scene(job, scenario, spec, specs, rng, attempt)
+            except SceneError as e:
+                last_error = str(e)
+                continue
+            if record is not None:
+                return record
+            last_error = "object not visible or no demonstration found"
+        raise RuntimeError(
+            f"{job.split} record {job.index} of '{job.target}': no usable "
+            f"scene in {self.config.max_pose_tries} tries ({last_error})"
+        )
+
+    def _try_scene(self, job, scenario, spec, specs, rng, attempt) -> GraspRecord | None:
+        scene = build_scene(_with_object_sets(scenario, specs, self.distractors), weld_objects=True)
+        sensor = add_rgbd_sensor(scene.builder, scene)
+        diagram = scene.builder.Build()
+        context = diagram.CreateDefaultContext()
+        frame = read_frame(sensor, sensor.GetMyContextFromRoot(context), scenario.camera)
+        body = scene.object_bodies[spec.name]
+        label = int(body.index())
+        if (frame.label == label).sum() < MIN_OBJECT_PIXELS:
+            return None
+        X_WO = scene.X_WO_initial[spec.name]
+        targets = grasp_targets(spec, X_WO, frame.X_WC, scene.table_top_z, self.config.rule)
+        solver = DemonstrationSolver(
+            scene,
+            diagram,
+            context,
+            self.config.rule,
+            seed=int(rng.integers(1 << 31)),
+            warm_starts=self.warm,
+        )
+        demo = solver.solve(targets)
+        self.first_try.append(demo.success and demo.attempts == 1)
+        if not demo.success:
+            return None
+        plant = scene.plant
+        plant_context = plant.GetMyMutableContextFromRoot(context)
+        plant.SetPositions(plant_context, demo.q)
+        X_CW = frame.X_WC.inverse()
+        frames = hand_frame_names(plant, scene.r2.model)
+        X_CF = {
+            n: (X_CW @ plant.GetFrameByName(n).CalcPoseInWorld(plant_context)).GetAsMatrix4()
+            for n in frames
+        }
+        p = {n: X_CF[n][:3, 3] for n in (HAND_FRAME, THUMB_TIP, INDEX_TIP)}
+        joint_names, q = r2_joint_positions(plant, scene.r2.model, plant_context)
+        scene_objects = [
+            {
+                "instance": inst,
+                "name": s.name,
+                "type": s.grasp_type,
+                "X_WO": scene.X_WO_initial[inst].GetAsMatrix4().tolist(),
+                "label": int(scene.object_bodies[inst].index()),
+            }
+            for inst, s in scene.object_specs.items()
+        ]
+        return GraspRecord(
+            record_id=f"{job.split}/{job.target}/{job.index:02d}",
+            split=job.split,
+            object_name=spec.name,
+            object_type=spec.grasp_type,
+            frame=frame,
+            X_WO=X_WO,
+            q=q,
+            joint_names=joint_names,
+            X_CF=X_CF,
+            p_CH=p[HAND_FRAME],
+            p_CT=p[THUMB_TIP],
+            p_CI=p[INDEX_TIP],
+            object_label=label,
+            lights=lights_as_dicts(scenario.lights),
+            scene_objects=scene_objects,
+            seed=int(scenario.seed),
+            demo_attempts=demo.attempts,
+            demo_min_distance=demo.min_distance,
+        )
+
+
+def _height(spec, upright: str) -> float:
+    axis = {"+z": 2, "-z": 2, "+x": 0, "-x": 0, "+y": 1, "-y": 1}[upright]
+    return 2 * float(spec.half_extents()[axis])
+
+
+def _with_object_sets(scenario: Scenario, *sets) -> Scenario:
+    """A scenario whose object set is the union of ``sets`` (written to a cache file)."""
+    import yaml
+
+    from drake_hiergrasp.paths import cache_dir
+
+    merged = {}
+    for s in sets:
+        merged.update(s)
+    key = "_".join(sorted(merged))
+    import hashlib
+
+    path = cache_dir("object_sets") / (hashlib.sha256(key.encode()).hexdigest()[:16] + ".yaml")
+    if not path.exists():
+        objs = [dataclasses.asdict(spec) for spec in merged.values()]
+        path.write_text(yaml.safe_dump({"objects": objs}, sort_keys=False))
+    return dataclasses.replace(scenario, object_set=str(path))
+
+
+def hand_frame_names(plant, model) -> list[str]:
+    """Every R2 body from the wrist down (the hand's joint frames), plus the palm."""
+    names = []
+    for i in plant.GetBodyIndices(model):
+        name = plant.get_body(i).name()
+        if name.startswith(
+            (
+                "left_wrist_yaw",
+                "left_palm",
+                "left_thumb",
+                "left_index",
+                "left_middle",
+                "left_ring",
+                "left_little",
+            )
+        ):
+            names.append(name)
+    return names
+
+
+def r2_joint_positions(plant, model, context) -> tuple[list[str], np.ndarray]:
+    """Names and angles of R2's single-DOF joints."""
+    names, values = [], []
+    for i in plant.GetJointIndices(model):
+        joint = plant.get_joint(i)
+        if joint.num_positions() == 1:
+            names.append(joint.name())
+            values.append(joint.GetOnePosition(context))
+    return names, np.array(values)
+
+
+def generate(config: DatasetConfig, path, overwrite: bool = False, progress: bool = True) -> dict:
+    """Builds the dataset file; returns a summary (counts, IK first-try rate)."""
+    import time
+    from pathlib import Path
+
+    if Path(path).exists() and not overwrite:
+        raise FileExistsError(
+            f"dataset {path} already exists; choose another path or pass --force to replace it"
+        )
+    jobs = plan_jobs(config)
+    gen = DatasetGenerator(config)
+    t0 = time.perf_counter()
+    writer = None
+    try:
+        for job in tqdm(jobs, desc="dataset", unit="record", disable=not progress):
+            record = gen.make_record(job)
+            if writer is None:
+                writer = DatasetWriter(
+                    path,
+                    dataclasses.asdict(config),
+                    record.joint_names,
+                    list(record.X_CF),
+                    record.frame.depth.shape,
+                    overwrite=overwrite,
+                )
+            writer.append(record)
+        if writer is None:
+            raise SceneError("the dataset configuration asks for no records")
+        out = writer.close()
+    except BaseException:
+        if writer is not None:
+            writer.abort()
+        raise
+    seconds = time.perf_counter() - t0
+    return {
+        "path": str(out),
+        "records": len(jobs),
+        "seconds": seconds,
+        "ik_first_try_rate": float(np.mean(gen.first_try)) if gen.first_try else 0.0,
+    }
+
+
+__all__ = ["DatasetConfig", "DatasetGenerator", "generate", "plan_jobs", "small_config"]
