@@ -43,3 +43,23 @@ def default_views(default_scenario):
     from drake_hiergrasp.sensing.views import render_scenario
 
     return render_scenario(default_scenario, out_dir=None, meshcat=False)
+
+
+@pytest.fixture(scope="session")
+def small_dataset(tmp_path_factory):
+    """A small real dataset: 2 cylinders and 2 cuboids x 3 records, 4 clutter, 2 novel."""
+    from drake_hiergrasp.dataset.generate import generate, small_config
+
+    path = tmp_path_factory.mktemp("small_ds") / "small.h5"
+    generate(small_config(), path, progress=False)
+    return path
+
+
+@pytest.fixture(scope="session")
+def squeezenet():
+    import torch
+
+    from drake_hiergrasp.perception.backbones import make_backbone
+
+    torch.set_num_threads(2)
+    return make_backbone("squeezenet1_1")

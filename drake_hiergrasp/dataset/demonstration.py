@@ -48,10 +48,14 @@ class GraspRule:
     cylinder_wrap_deg: float = 70.0
     """Thumb and index tips this far round the cylinder from its right side (toward the
     camera for the thumb, away from it for the index)."""
+    cuboid_palm_gap: float = 0.03
+    """Palm centre this far outside the cuboid's left face (m)."""
+    cuboid_palm_angle_deg: float = 30.0
+    """Largest angle between the palm's normal and the direction into the left face."""
     cylinder_palm_gap: float = 0.025
     """Palm centre this far outside the cylinder's surface (m)."""
-    cylinder_palm_tolerance: float = 0.015
-    """Allowed offset of the palm centre from that point (m, per axis)."""
+    palm_tolerance: float = 0.015
+    """Allowed offset of the palm centre from its target (m, per axis)."""
     cylinder_palm_angle_deg: float = 30.0
     """Largest angle between the palm's normal and the direction to the cylinder."""
     tip_gap: tuple[float, float] = (-0.001, 0.0045)
@@ -83,7 +87,7 @@ class GraspTargets:
     approach_W: np.ndarray
     """Horizontal direction from the object toward where the hand should be."""
     palm_W: np.ndarray | None = None
-    """Where the palm centre should be (enveloping grasps), or None."""
+    """Where the palm centre should be, or None."""
     palm_angle_deg: float = 75.0
     """Largest angle between the palm's normal and -approach_W."""
 
@@ -128,7 +132,11 @@ def grasp_targets(
         p_T = c + n_front * depth + along
         p_I = c - n_front * depth + along
         p_T[2] = p_I[2] = z
-        return GraspTargets("cuboid", p_T, p_I, n_front, -n_front, e_left)
+        # A consistent pinch across the left edge: the palm beside the left face.
+        palm = (p_T + p_I) / 2 + e_left * (rule.cuboid_edge_offset + rule.cuboid_palm_gap)
+        return GraspTargets(
+            "cuboid", p_T, p_I, n_front, -n_front, e_left, palm, rule.cuboid_palm_angle_deg
+        )
     if spec.grasp_type == "cylinder":
         radius, height = spec.half_extents()[0], 2 * spec.half_extents()[2]
         right = -image_left
@@ -302,7 +310,7 @@ class DemonstrationSolver:
             np.radians(targets.palm_angle_deg),
         )
         if targets.palm_W is not None:
-            t = self.rule.cylinder_palm_tolerance
+            t = self.rule.palm_tolerance
             ik.AddPositionConstraint(
                 self.H, PALM_CENTER_H, plant.world_frame(), targets.palm_W - t, targets.palm_W + t
             )

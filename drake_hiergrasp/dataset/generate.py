@@ -279,7 +279,9 @@ class DatasetGenerator:
         frame = read_frame(sensor, sensor.GetMyContextFromRoot(context), scenario.camera)
         body = scene.object_bodies[spec.name]
         label = int(body.index())
-        if (frame.label == label).sum() < MIN_OBJECT_PIXELS:
+        seen = frame.label == label
+        # Wholly in view: enough pixels, none on the image border.
+        if seen.sum() < MIN_OBJECT_PIXELS or seen[[0, -1], :].any() or seen[:, [0, -1]].any():
             return None
         X_WO = scene.X_WO_initial[spec.name]
         targets = grasp_targets(spec, X_WO, frame.X_WC, scene.table_top_z, self.config.rule)

@@ -1,0 +1,264 @@
+"""Single-path back-propagation through the masked CNN (paper Section IV-A).
+
+For a conv-5 filter, the max unit of its (masked) activation map is back-propagated alone to
+conv-4; the max gradient unit of a conv-4 filter alone to conv-3; and a feature's lowest unit
+alone to the image, whose gradient map locates the feature: the gradient-weighted mean of
+the 3D points seen by the crop's pixels.
+
+``Tracer`` is the fast path: the conv-5 → conv-4 → conv-3 steps run on the small sub-network
+between the two layers only (a leaf tensor at the lower layer), one forward pass up to conv-4
+is kept and re-used by every image back-propagation, and results are memoised per unit.
+``reference_trace`` is the plain implementation (a full forward and backward per step) kept
+to test the fast path against.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from drake_hiergrasp.perception.backbones import Backbone
+from drake_hiergrasp.perception.masked_cnn import Perception
+
+Unit = tuple[int, int]  # (row, col) in a layer's map
+
+
+@dataclass
+class Located:
+    """A feature found in a frame."""
+
+    response: float
+    """Max gradient (or activation, for conv-5 alone) of the feature's lowest filter."""
+    unit: Unit
+    """That max unit's position in its layer."""
+    p_C: np.ndarray | None
+    """3D position in the camera frame (None: it could not be mapped to the point cloud)."""
+    uv: np.ndarray | None = None
+    """Mean response location in frame pixels (u, v)."""
+
+
+def _argmax2d(a: torch.Tensor) -> tuple[Unit, float]:
+    flat = int(torch.argmax(a))
+    w = a.shape[-1]
+    return (flat // w, flat % w), float(a.reshape(-1)[flat])
+
+
+class Tracer:
+    """Traces hierarchical features on one perceived frame (memoised)."""
+
+    def __init__(
+        self,
+        backbone: Backbone,
+        perception: Perception,
+        gate: bool = True,
+        locate_at: str = "image",
+    ):
+        """``locate_at``: 'image' (the paper: back-propagate to the input pixels) or the
+        name of an early stage whose units' receptive-field centres carry the gradient
+        weights (a cheaper back-propagation; see ``benchmarks/bench_features.py``)."""
+        self.net = backbone
+        self.locate_stage = -1 if locate_at == "image" else backbone.stage_names.index(locate_at)
+        self.p = perception
+        self.i3, self.i4, self.i5 = backbone.role_indices
+        self.a = perception.activations
+        self.gate = gate
+        self._g4: dict = {}
+        self._g3: dict = {}
+        self._img: dict = {}
+        self._graph = None
+
+    # -- layer-to-layer gradients ---------------------------------------------------------
+    def conv5_max(self, f5: int) -> tuple[Unit, float]:
+        """Max unit of conv-5 filter f5 (the map is already masked)."""
+        return _argmax2d(self.a[self.i5][0, f5])
+
+    def _local_grad(self, lower: int, upper: int, f: int, unit: Unit) -> torch.Tensor:
+        """d a_upper[f, unit] / d a_lower, computed on the stages between them only."""
+        leaf = self.a[lower].detach().clone().requires_grad_(True)
+        out = self.net.forward_stages(leaf, self.p.mask, start=lower + 1, upto=upper)[upper]
+        (g,) = torch.autograd.grad(out[0, f, unit[0], unit[1]], leaf)
+        if self.gate:  # dead or masked units carry no signal (DESIGN.md pitfall)
+            g = g * (self.a[lower] > 0)
+        return g[0]
+
+    def grad4(self, f5: int) -> torch.Tensor:
+        """G4 = d a5max / d conv-4 for conv-5 filter f5: (C4, h, w)."""
+        if f5 not in self._g4:
+            unit, _ = self.conv5_max(f5)
+            self._g4[f5] = self._local_grad(self.i4, self.i5, f5, unit)
+        return self._g4[f5]
+
+    def conv4_max(self, f5: int, f4: int) -> tuple[Unit, float]:
+        """g4max: the max gradient unit of conv-4 filter f4 in G4 of f5."""
+        return _argmax2d(self.grad4(f5)[f4])
+
+    def grad3(self, f5: int, f4: int) -> torch.Tensor:
+        """G3 = d g4max / d conv-3: (C3, h, w)."""
+        key = (f5, f4)
+        if key not in self._g3:
+            unit, _ = self.conv4_max(f5, f4)
+            self._g3[key] = self._local_grad(self.i3, self.i4, f4, unit)
+        return self._g3[key]
+
+    def conv3_max(self, f5: int, f4: int, f3: int) -> tuple[Unit, float]:
+        return _argmax2d(self.grad3(f5, f4)[f3])
+
+    # -- to the image ---------------------------------------------------------------------
+    def _forward_graph(self):
+        """One forward pass kept for every back-propagation to the location layer."""
+        if self._graph is None:
+            k = self.locate_stage
+            if k < 0:
+                leaf = self.p.x.clone().requires_grad_(True)
+                outs = self.net.forward_stages(
+                    leaf, self.p.mask, upto=self.i4, keep=(self.i3, self.i4)
+                )
+            else:
+                with torch.no_grad():
+                    start = self.net.forward_stages(self.p.x, self.p.mask, upto=k)[k]
+                leaf = start.clone().requires_grad_(True)
+                outs = self.net.forward_stages(
+                    leaf, self.p.mask, start=k + 1, upto=self.i4, keep=(self.i3, self.i4)
+                )
+            self._graph = (leaf, outs)
+        return self._graph
+
+    def saliency(self, stage: int, f: int, unit: Unit) -> np.ndarray:
+        """|d a_stage[f, unit] / d (image or location layer)| summed over channels."""
+        leaf, outs = self._forward_graph()
+        (g,) = torch.autograd.grad(outs[stage][0, f, unit[0], unit[1]], leaf, retain_graph=True)
+        return g[0].abs().sum(0).numpy()
+
+    def _geometry(self):
+        return None if self.locate_stage < 0 else self.net.geometry[self.locate_stage]
+
+    def locate(self, stage: int, f: int, unit: Unit, response: float) -> Located:
+        """The feature's 3D position from its gradient map (memoised per unit)."""
+        key = (stage, f, unit)
+        if key not in self._img:
+            loc = locate_from_saliency(
+                self.saliency(stage, f, unit), self.p, response, unit, self._geometry()
+            )
+            self._img[key] = (loc.p_C, loc.uv)
+        p_C, uv = self._img[key]
+        return Located(response, unit, p_C, uv)
+
+    def locate_conv5(self, f5: int, unit: Unit, value: float) -> Located:
+        """Conv-5 units are located through their exact gradient at conv-4 (cheap), which
+        is then taken down to the location layer in one more back-propagation."""
+        key = ("conv5", f5, unit)
+        if key not in self._img:
+            leaf, outs = self._forward_graph()
+            g4 = self._local_grad(self.i4, self.i5, f5, unit)
+            (g,) = torch.autograd.grad(outs[self.i4][0], leaf, grad_outputs=g4, retain_graph=True)
+            loc = locate_from_saliency(
+                g[0].abs().sum(0).numpy(), self.p, value, unit, self._geometry()
+            )
+            self._img[key] = (loc.p_C, loc.uv)
+        p_C, uv = self._img[key]
+        return Located(value, unit, p_C, uv)
+
+    def release(self) -> None:
+        """Drops the kept forward pass (memory); results stay memoised."""
+        self._graph = None
+
+    # -- whole features -------------------------------------------------------------------
+    def trace(self, feature: tuple[int, ...], locate: bool = True) -> Located:
+        """Traces a hierarchical feature (f5,), (f5, f4) or (f5, f4, f3)."""
+        f5 = feature[0]
+        unit, value = self.conv5_max(f5)
+        stage = self.i5
+        if value <= 0:
+            return Located(0.0, unit, None)
+        f = f5
+        if len(feature) >= 2:
+            unit, value = self.conv4_max(f5, feature[1])
+            stage, f = self.i4, feature[1]
+        if len(feature) == 3:
+            unit, value = self.conv3_max(f5, feature[1], feature[2])
+            stage, f = self.i3, feature[2]
+        if value <= 0:
+            return Located(0.0, unit, None)
+        if not locate:
+            return Located(value, unit, None)
+        if stage == self.i5:  # conv-5 alone: back-propagate its max unit
+            return self.locate_conv5(f, unit, value)
+        return self.locate(stage, f, unit, value)
+
+    def trace_filter(self, stage: int, f: int, locate: bool = True) -> Located:
+        """An individual filter (no parent): its own max activation unit (baselines)."""
+        unit, value = _argmax2d(self.a[stage][0, f])
+        if value <= 0 or not locate:
+            return Located(max(value, 0.0), unit, None)
+        if stage == self.i5:
+            return self.locate_conv5(f, unit, value)
+        return self.locate(stage, f, unit, value)
+
+
+def locate_from_saliency(
+    s: np.ndarray, p: Perception, response: float, unit: Unit, geometry=None
+) -> Located:
+    """Gradient-weighted mean of the 3D points (and pixels) inside the mask.
+
+    ``s`` is a map over the crop's pixels, or (with ``geometry``) over a stage's units,
+    each standing for the crop pixel at its receptive-field centre.
+    """
+    h, w = s.shape
+    if geometry is None:
+        cols, rows = np.meshgrid(np.arange(w, dtype=float), np.arange(h, dtype=float))
+    else:
+        cols, rows = np.meshgrid(
+            geometry.offset + geometry.stride * np.arange(w, dtype=float),
+            geometry.offset + geometry.stride * np.arange(h, dtype=float),
+        )
+    S = p.points_C.shape[0]
+    ri = np.clip(np.round(rows).astype(int), 0, S - 1)
+    ci = np.clip(np.round(cols).astype(int), 0, S - 1)
+    pts = p.points_C[ri, ci]
+    valid = np.isfinite(pts[..., 2]) & (p.mask.numpy()[ri, ci] > 0)
+    wts = s * valid
+    total = wts.sum()
+    if total <= 0:
+        return Located(response, unit, None)
+    p_C = (np.nan_to_num(pts) * wts[..., None]).reshape(-1, 3).sum(0) / total
+    uv_crop = np.array([(cols * wts).sum() / total, (rows * wts).sum() / total])
+    return Located(response, unit, p_C, p.crop_to_frame(uv_crop))
+
+
+def reference_trace(
+    backbone: Backbone, p: Perception, feature: tuple[int, ...], gate: bool = True
+) -> Located:
+    """The plain implementation: a full masked forward pass from the image and a full
+    backward pass for every step of the path."""
+    i3, i4, i5 = backbone.role_indices
+
+    def forward():
+        x = p.x.clone().requires_grad_(True)
+        outs = backbone.forward_stages(x, p.mask, upto=i5, keep=(i3, i4, i5))
+        for o in outs.values():
+            o.retain_grad()
+        return x, outs
+
+    x, outs = forward()
+    unit, value = _argmax2d(outs[i5][0, feature[0]].detach())
+    stage, f = i5, feature[0]
+    if value <= 0:
+        return Located(0.0, unit, None)
+    for level, lower in ((1, i4), (2, i3)):
+        if len(feature) <= level:
+            break
+        outs[stage][0, f, unit[0], unit[1]].backward()
+        g = outs[lower].grad[0]
+        if gate:
+            g = g * (outs[lower][0] > 0)
+        f = feature[level]
+        unit, value = _argmax2d(g[f].detach())
+        stage = lower
+        x, outs = forward()
+        if value <= 0:
+            return Located(0.0, unit, None)
+    outs[stage][0, f, unit[0], unit[1]].backward()
+    s = x.grad[0].abs().sum(0).numpy()
+    return locate_from_saliency(s, p, value, unit)

@@ -1,0 +1,136 @@
+"""The masked CNN perceiver: segment, crop around the object, masked forward pass.
+
+The crop is a square around the object mask (with a margin) resized to the network's input
+size, which normalises object scale; responses outside the (cropped) mask are zeroed in
+every stage of the forward pass. ``Perception`` keeps what tracing needs: the input, the
+mask, the role layers' activations and, per crop pixel, its 3D point in the camera frame.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+import torch
+
+from drake_hiergrasp.perception.backbones import Backbone
+from drake_hiergrasp.perception.segmentation import (
+    Segmentation,
+    SegmentationConfig,
+    segment_object,
+)
+from drake_hiergrasp.sensing.rgbd import RgbdFrame
+
+
+@dataclass
+class CropConfig:
+    """How the network's input is cut from the frame."""
+
+    size: int = 227
+    """Side of the square network input (pixels)."""
+    margin: float = 0.2
+    """Margin around the mask's bounding box, as a fraction of its larger side."""
+    min_side: int = 96
+    """Smallest crop side in frame pixels (tiny objects are not blown up beyond this)."""
+
+
+@dataclass
+class PerceptionConfig:
+    """Segmentation and crop settings of the perceiver."""
+
+    segmentation: SegmentationConfig = field(default_factory=SegmentationConfig)
+    crop: CropConfig = field(default_factory=CropConfig)
+
+
+@dataclass
+class Perception:
+    """A frame after the masked forward pass."""
+
+    frame: RgbdFrame
+    segmentation: Segmentation
+    A_crop: np.ndarray
+    """(2, 3) affine map from frame pixels (u, v, 1) to crop pixels."""
+    x: torch.Tensor
+    """(1, 3, S, S) network input."""
+    mask: torch.Tensor
+    """(S, S) float object mask in crop pixels."""
+    points_C: np.ndarray
+    """(S, S, 3) camera-frame point seen by each crop pixel (NaN: no depth / off-frame)."""
+    activations: dict[int, torch.Tensor]
+    """Masked outputs of the role stages (conv-3, conv-4, conv-5), by stage index."""
+
+    def crop_to_frame(self, uv: np.ndarray) -> np.ndarray:
+        """Crop pixel coordinates (..., 2) → frame pixel coordinates."""
+        A = np.vstack([self.A_crop, [0, 0, 1]])
+        Ainv = np.linalg.inv(A)
+        uv1 = np.concatenate([uv, np.ones((*uv.shape[:-1], 1))], -1)
+        return (uv1 @ Ainv.T)[..., :2]
+
+
+def crop_transform(mask: np.ndarray, config: CropConfig) -> np.ndarray:
+    """The (2, 3) affine map frame → crop for a square around the mask."""
+    rows, cols = np.nonzero(mask)
+    r0, r1, c0, c1 = rows.min(), rows.max(), cols.min(), cols.max()
+    side = max(r1 - r0 + 1, c1 - c0 + 1)
+    side = max(side * (1 + 2 * config.margin), config.min_side)
+    cu, cv = (c0 + c1) / 2, (r0 + r1) / 2
+    s = config.size / side
+    # Pixel centres: crop pixel j covers frame u = cu + (j + 0.5 - S/2) / s - 0.5.
+    return np.array(
+        [[s, 0, config.size / 2 - 0.5 - s * cu], [0, s, config.size / 2 - 0.5 - s * cv]]
+    )
+
+
+def perceive(
+    frame: RgbdFrame,
+    backbone: Backbone,
+    config: PerceptionConfig | None = None,
+    segmentation: Segmentation | None = None,
+) -> Perception:
+    """Segments ``frame``, crops it around the object and runs the masked forward pass."""
+    config = config or PerceptionConfig()
+    seg = segmentation or segment_object(frame, config.segmentation)
+    A = crop_transform(seg.mask, config.crop)
+    S = config.crop.size
+    color = cv2.warpAffine(
+        frame.color,
+        A,
+        (S, S),
+        flags=cv2.INTER_AREA if A[0, 0] < 1 else cv2.INTER_LINEAR,
+        borderMode=cv2.BORDER_CONSTANT,
+        borderValue=(0, 0, 0),
+    )
+    mask = (
+        cv2.warpAffine(
+            seg.mask.astype(np.uint8),
+            A,
+            (S, S),
+            flags=cv2.INTER_NEAREST,
+            borderMode=cv2.BORDER_CONSTANT,
+            borderValue=0,
+        )
+        > 0
+    )
+    K = frame.K
+    h, w = frame.depth.shape
+    cols, rows = np.meshgrid(np.arange(w, dtype=np.float32), np.arange(h, dtype=np.float32))
+    z = frame.depth.astype(np.float32)
+    pts = np.stack([(cols - K[0, 2]) / K[0, 0] * z, (rows - K[1, 2]) / K[1, 1] * z, z], -1)
+    points = cv2.warpAffine(
+        pts,
+        A,
+        (S, S),
+        flags=cv2.INTER_NEAREST,
+        borderMode=cv2.BORDER_CONSTANT,
+        borderValue=(np.nan,) * 3,
+    )
+    x = backbone.preprocess(color)
+    m = torch.from_numpy(mask.astype(np.float32))
+    with torch.no_grad():
+        acts = backbone.forward_stages(
+            x, m, upto=backbone.role_indices[2], keep=backbone.role_indices
+        )
+    return Perception(
+        frame=frame, segmentation=seg, A_crop=A, x=x, mask=m, points_C=points, activations=acts
+    )
