@@ -70,8 +70,11 @@ class DatasetConfig:
     yaw_range_deg: list[float] = field(default_factory=lambda: [-35.0, 35.0])
     turn_around_probability: float = 0.3
     """Cuboids: chance of showing their back face to the camera (yaw + 180 deg)."""
-    cuboid_uprights: list[str] = field(default_factory=lambda: ["+z", "-z", "+y"])
-    """Faces a cuboid may rest on (all keep its front-back depth horizontal)."""
+    cuboid_uprights: list[str] = field(default_factory=lambda: ["+z", "-z"])
+    """Faces a cuboid may rest on: standing, or upside down (its label and lid change
+    places). "+y"/"-y" (lying on a side) are possible too; they change the silhouette so
+    much that the 12-object cross-validation error of cuboids grows from about 2.6 to
+    3.6 cm (measured), so they are not in the paper-like default."""
     max_cuboid_height: float = 0.16
     """A cuboid is not laid on a face that makes it taller than this (m)."""
     lighting: LightingRanges = field(default_factory=LightingRanges)
