@@ -175,6 +175,116 @@ def dataset_inspect(path: Path, out: Path | None, force: bool) -> None:
         click.echo(f"  {f}")
 
 
+@cli.command()
+@click.option(
+    "--dataset",
+    "dataset_path",
+    type=click.Path(path_type=Path),
+    default=DEFAULT_DATASET,
+    show_default=True,
+)
+@click.option(
+    "--type",
+    "grasp_type",
+    type=click.Choice(["cylinder", "cuboid"]),
+    required=True,
+    help="Grasp type to learn (one model per type).",
+)
+@click.option(
+    "--method",
+    default="hier-feat",
+    show_default=True,
+    type=click.Choice(["hier-feat", "baseline", "indv-filter", "conv5-filter", "conv5-max"]),
+)
+@click.option("--backbone", default="squeezenet1_1", show_default=True)
+@click.option(
+    "--weights",
+    type=click.Path(path_type=Path),
+    default=None,
+    help="Weights file (AlexNet: a torchvision-format state_dict).",
+)
+@click.option(
+    "--locate-at",
+    default="image",
+    show_default=True,
+    help="Where features' paths end: 'image' or an early layer (e.g. fire3).",
+)
+@click.option("--exclude", default=None, help="Leave this object's records out.")
+@click.option(
+    "--out", type=click.Path(path_type=Path), required=True, help="Model file to write (.npz)."
+)
+@click.option("--force", is_flag=True, help="Replace an existing model file.")
+def train(
+    dataset_path: Path,
+    grasp_type: str,
+    method: str,
+    backbone: str,
+    weights: Path | None,
+    locate_at: str,
+    exclude: str | None,
+    out: Path,
+    force: bool,
+) -> None:
+    """Learn hierarchical features and grasp offsets from the single-object records of
+    one grasp type."""
+    import torch
+    from tqdm import tqdm
+
+    from drake_hiergrasp.dataset.store import GraspDataset
+    from drake_hiergrasp.features.learning import FeatureConfig, FeatureLearner
+    from drake_hiergrasp.features.model_io import save_model
+    from drake_hiergrasp.perception.backbones import make_backbone
+
+    if out.exists() and not force:
+        raise FileExistsError(f"model file {out} exists; pass --force to replace it")
+    torch.set_num_threads(2)
+    net = make_backbone(backbone, weights=weights)
+    with GraspDataset.open(dataset_path) as ds:
+        idx = ds.select(grasp_type=grasp_type, split="single", exclude_object=exclude)
+        records = [ds[i] for i in idx]
+    learner = FeatureLearner(net, FeatureConfig(locate_at=locate_at))
+    model = learner.learn(
+        records, method, progress=lambda r: tqdm(r, desc="perceiving", unit="record")
+    )
+    path = save_model(model, out, overwrite=force)
+    kept = {e: len(m.features) for e, m in model.effectors.items()}
+    click.echo(
+        f"learned a {method} model for {grasp_type}s from {len(records)} records "
+        f"(features kept: {kept}); wrote {path}"
+    )
+
+
+@cli.command()
+@click.argument("what", type=click.Choice(["cv", "compare"]))
+@click.option(
+    "--dataset",
+    "dataset_path",
+    type=click.Path(path_type=Path),
+    default=DEFAULT_DATASET,
+    show_default=True,
+)
+@click.option("--locate-at", default="image", show_default=True)
+@click.option(
+    "--out", type=click.Path(path_type=Path), default=Path("experiments/results"), show_default=True
+)
+def evaluate(what: str, dataset_path: Path, locate_at: str, out: Path) -> None:
+    """Run the paper's Table I ('cv') or Table II ('compare') experiment."""
+    import runpy
+
+    script = {"cv": "cross_validation.py", "compare": "comparison.py"}[what]
+    path = Path(__file__).resolve().parents[1] / "experiments" / script
+    sys.argv = [
+        str(path),
+        "--dataset",
+        str(dataset_path),
+        "--locate-at",
+        locate_at,
+        "--out",
+        str(out),
+    ]
+    runpy.run_path(str(path), run_name="__main__")
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point: runs the CLI, turning user errors into one clear line."""
     debug = "--debug" in (argv if argv is not None else sys.argv[1:])

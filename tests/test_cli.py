@@ -57,3 +57,42 @@ def test_dataset_inspect_of_a_missing_or_broken_file(tmp_path, capsys):
     assert main(["dataset", "inspect", str(bad), "--out", str(tmp_path / "o2")]) == 2
     err = capsys.readouterr().err
     assert "cannot read dataset" in err and "Traceback" not in err
+
+
+def test_train_writes_a_model_and_refuses_to_overwrite(small_dataset, tmp_path, capsys):
+    from drake_hiergrasp.features.model_io import load_model
+
+    out = tmp_path / "cyl.npz"
+    args = [
+        "train",
+        "--dataset",
+        str(small_dataset),
+        "--type",
+        "cylinder",
+        "--locate-at",
+        "fire3",
+        "--out",
+        str(out),
+    ]
+    assert main(args) == 0
+    assert "learned a hier-feat model for cylinders from 6 records" in capsys.readouterr().out
+    assert load_model(out).object_type == "cylinder"
+    assert main(args) == 2
+    assert "--force" in capsys.readouterr().err
+    assert (
+        main(
+            [
+                "train",
+                "--dataset",
+                str(small_dataset),
+                "--type",
+                "cuboid",
+                "--backbone",
+                "alexnet",
+                "--out",
+                str(tmp_path / "a.npz"),
+            ]
+        )
+        == 2
+    )
+    assert "alexnet-owt-7be5be79.pth" in capsys.readouterr().err

@@ -293,7 +293,11 @@ def make_backbone(
     roles: tuple[str, str, str] | None = None,
     weights: str | Path | None = None,
 ) -> Backbone:
-    """A backbone by name, with optional conv-3/4/5 roles and a weights file."""
+    """A backbone by name (``squeezenet1_1``, ``vgg19``, ``alexnet``), with optional
+    conv-3/4/5 roles and a weights file (required for AlexNet)."""
+    from drake_hiergrasp.perception.backbones_extra import EXTRA_BACKBONES
+
+    BACKBONES.update(EXTRA_BACKBONES)
     if name not in BACKBONES:
         raise BackboneError(f"unknown backbone '{name}'; choose from {sorted(BACKBONES)}")
     kwargs = {}
