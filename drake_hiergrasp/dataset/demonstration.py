@@ -277,20 +277,25 @@ class DemonstrationSolver:
         ik.AddPositionConstraint(
             self.H, PALM_CENTER_H, plant.world_frame(), p_mid - 0.02, p_mid + 0.02
         )
-        ik.AddAngleBetweenVectorsConstraint(
-            self.H,
-            np.array([0, 0, 1.0]),
-            plant.world_frame(),
-            -targets.approach_W,
-            0.0,
-            np.radians(30),
-        )
+        self._palm_faces_object(ik, targets, 30.0)
         fixed = self.hand
         ik.prog().AddBoundingBoxConstraint(guess[fixed], guess[fixed], q[fixed])
         ik.prog().AddQuadraticErrorCost(np.eye(len(q)) * 0.01, self.q_nominal, q)
         ik.prog().SetInitialGuess(q, guess)
         result = Solve(ik.prog())
         return result.GetSolution(q) if result.is_success() else guess
+
+    def _palm_faces_object(self, ik, targets: GraspTargets, angle_deg: float) -> None:
+        """The palm's normal (its +z, toward which the fingers curl) within ``angle_deg``
+        of the direction from the hand into the object."""
+        ik.AddAngleBetweenVectorsConstraint(
+            self.H,
+            np.array([0, 0, 1.0]),
+            self.plant.world_frame(),
+            -targets.approach_W,
+            0.0,
+            np.radians(angle_deg),
+        )
 
     def _program(self, targets: GraspTargets, collisions: bool):
         plant = self.plant
@@ -300,15 +305,7 @@ class DemonstrationSolver:
         AddMultibodyPlantConstraints(plant, q, prog, self.plant_context)
         self._tip_box(ik, self.T, targets.p_WT, targets.n_WT)
         self._tip_box(ik, self.I, targets.p_WI, targets.n_WI)
-        # The palm (its +z, toward which the fingers curl) faces the object.
-        ik.AddAngleBetweenVectorsConstraint(
-            self.H,
-            np.array([0, 0, 1.0]),
-            plant.world_frame(),
-            -targets.approach_W,
-            0.0,
-            np.radians(targets.palm_angle_deg),
-        )
+        self._palm_faces_object(ik, targets, targets.palm_angle_deg)
         if targets.palm_W is not None:
             t = self.rule.palm_tolerance
             ik.AddPositionConstraint(
