@@ -141,17 +141,21 @@ def test_clutter_has_one_target_among_distractors(records):
         assert 3 <= types.count("distractor") <= 6
 
 
-def test_same_seed_gives_identical_arrays():
+def one_record(seed: int, object_name: str):
+    """The first single-object record of a one-object dataset, from a fresh generator."""
     config = DatasetConfig(
-        seed=11,
+        seed=seed,
         records_per_object=1,
         clutter_per_type=0,
         novel_per_object=0,
-        objects=["cube_box"],
+        objects=[object_name],
         novel_objects=["tumbler"],
     )
-    a = DatasetGenerator(config).make_record(plan_jobs(config)[0])
-    b = DatasetGenerator(config).make_record(plan_jobs(config)[0])
+    return DatasetGenerator(config).make_record(plan_jobs(config)[0])
+
+
+def test_same_seed_gives_identical_arrays():
+    a, b = one_record(11, "cube_box"), one_record(11, "cube_box")
     np.testing.assert_array_equal(a.frame.color, b.frame.color)
     np.testing.assert_array_equal(a.frame.depth, b.frame.depth)
     np.testing.assert_array_equal(a.q, b.q)
@@ -159,15 +163,7 @@ def test_same_seed_gives_identical_arrays():
 
 
 def test_round_trip_is_exact(tmp_path):
-    config = DatasetConfig(
-        seed=3,
-        records_per_object=1,
-        clutter_per_type=0,
-        novel_per_object=0,
-        objects=["tazo_box"],
-        novel_objects=["tumbler"],
-    )
-    record = DatasetGenerator(config).make_record(plan_jobs(config)[0])
+    record = one_record(3, "tazo_box")
     path = tmp_path / "one.h5"
     w = DatasetWriter(path, {}, record.joint_names, list(record.X_CF), record.frame.depth.shape)
     w.append(record)

@@ -105,9 +105,14 @@ def test_segmentation_errors(record):
         segment_object(RgbdFrame(f.color, table_only, f.K, f.X_WC))
 
 
-@pytest.mark.skipif(not REAL.is_dir(), reason="shared/real_rgbd is not beside the checkout")
 def test_segmentation_on_real_primesense_frames():
     import json
+    import os
+
+    if not REAL.is_dir():
+        # CI always has shared/ beside the clone; only a bare checkout elsewhere lacks it.
+        assert not os.environ.get("CI"), f"{REAL} is missing in CI"
+        pytest.skip("shared/real_rgbd is not beside the checkout")
 
     intr = json.loads((REAL / "primesense.intr").read_text())
     K = np.array([[intr["_fx"], 0, intr["_cx"]], [0, intr["_fy"], intr["_cy"]], [0, 0, 1]])
