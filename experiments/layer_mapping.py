@@ -20,8 +20,12 @@ from drake_hiergrasp.features.evaluation import Evaluator  # noqa: E402
 from drake_hiergrasp.features.learning import EFFECTORS, FeatureConfig  # noqa: E402
 from drake_hiergrasp.perception.backbones import make_backbone  # noqa: E402
 
-MAPPINGS = [("fire7", "fire8", "fire9"), ("fire6", "fire7", "fire8"),
-            ("fire5", "fire7", "fire9"), ("fire6", "fire8", "fire9")]
+MAPPINGS = [
+    ("fire7", "fire8", "fire9"),
+    ("fire6", "fire7", "fire8"),
+    ("fire5", "fire7", "fire9"),
+    ("fire6", "fire8", "fire9"),
+]
 
 
 def main() -> None:
@@ -32,22 +36,37 @@ def main() -> None:
     ds = GraspDataset.open(args.dataset)
     rows, results = [], {}
     for roles in MAPPINGS:
-        ev = Evaluator(ds, make_backbone(args.backbone, roles=roles),
-                       FeatureConfig(locate_at=args.locate_at), progress=False)
+        ev = Evaluator(
+            ds,
+            make_backbone(args.backbone, roles=roles),
+            FeatureConfig(locate_at=args.locate_at),
+            progress=False,
+        )
         cv = ev.cross_validation("hier-feat")
         key = "/".join(roles)
         results[key] = cv["average"]
         a = cv["average"]
-        rows.append(f"| {key} | " + " | ".join(
-            f"{100 * a[t][e]:.2f}" for t in ("cylinder", "cuboid") for e in EFFECTORS)
-            + f" | {cv['seconds']:.0f} |")
+        rows.append(
+            f"| {key} | "
+            + " | ".join(f"{100 * a[t][e]:.2f}" for t in ("cylinder", "cuboid") for e in EFFECTORS)
+            + f" | {cv['seconds']:.0f} |"
+        )
         print(rows[-1], flush=True)
-    head = ("| conv-3/conv-4/conv-5 | cyl hand | cyl thumb | cyl index | cub hand | "
-            "cub thumb | cub index | seconds |\n|---|---|---|---|---|---|---|---|")
-    md = ("Hier-feat leave-one-object-out cross-validation error (cm) per layer mapping "
-          f"(paths end at {args.locate_at}).\n\n" + head + "\n" + "\n".join(rows))
-    write(args, "layer_mapping", {"averages": results}, md,
-          ("python experiments/layer_mapping.py " + " ".join(sys.argv[1:])).strip())
+    head = (
+        "| conv-3/conv-4/conv-5 | cyl hand | cyl thumb | cyl index | cub hand | "
+        "cub thumb | cub index | seconds |\n|---|---|---|---|---|---|---|---|"
+    )
+    md = (
+        "Hier-feat leave-one-object-out cross-validation error (cm) per layer mapping "
+        f"(paths end at {args.locate_at}).\n\n" + head + "\n" + "\n".join(rows)
+    )
+    write(
+        args,
+        "layer_mapping",
+        {"averages": results},
+        md,
+        ("python experiments/layer_mapping.py " + " ".join(sys.argv[1:])).strip(),
+    )
 
 
 if __name__ == "__main__":

@@ -95,6 +95,55 @@ class GraspModel:
     effectors: dict[str, EffectorModel]
     training_records: list[str] = field(default_factory=list)
     perception: PerceptionConfig = field(default_factory=PerceptionConfig)
+    posture: HandPosture | None = None
+    """How the demonstrations held the hand (for the robot's pre-shape), or None."""
+
+
+@dataclass
+class HandPosture:
+    """The demonstrations' hand, summarised for pre-shaping a robot hand.
+
+    ``R_GH`` is the mean hand orientation in the grasp frame G of the thumb and index tips
+    (``grasp_frame``), so that at test time the predicted tips give the hand's orientation;
+    ``q_hand`` is the mean of each hand joint (``drake_hiergrasp.robot.r2.HAND_JOINTS``).
+    """
+
+    R_GH: np.ndarray
+    q_hand: np.ndarray
+
+
+def grasp_frame(p_T: np.ndarray, p_I: np.ndarray, up: np.ndarray) -> np.ndarray:
+    """R of the grasp frame G: x from the thumb tip to the index tip, made horizontal
+    (perpendicular to ``up``), z up, y = z × x."""
+    up = up / np.linalg.norm(up)
+    x = (p_I - p_T) - ((p_I - p_T) @ up) * up
+    n = np.linalg.norm(x)
+    if n < 1e-6:
+        raise LearningError("thumb and index tips coincide: the grasp frame is undefined")
+    x /= n
+    return np.stack([x, np.cross(up, x), up], axis=1)
+
+
+def mean_rotation(Rs: Sequence[np.ndarray]) -> np.ndarray:
+    """Chordal L2 mean of rotation matrices (projection of their mean onto SO(3))."""
+    U, _, Vt = np.linalg.svd(np.mean(Rs, axis=0))
+    D = np.diag([1.0, 1.0, np.linalg.det(U @ Vt)])
+    return U @ D @ Vt
+
+
+def hand_posture(records: Sequence, R_CT: Sequence[np.ndarray]) -> HandPosture | None:
+    """The mean demonstrated hand (None when the records carry no R2 hand pose)."""
+    from drake_hiergrasp.robot.r2 import HAND_FRAME, HAND_JOINTS
+
+    R_GH, q = [], []
+    for r, R in zip(records, R_CT):
+        if HAND_FRAME not in r.X_CF or not set(HAND_JOINTS) <= set(r.joint_names):
+            return None
+        R_CG = grasp_frame(r.p_CT, r.p_CI, R[:, 2])
+        R_GH.append(R_CG.T @ np.asarray(r.X_CF[HAND_FRAME])[:3, :3])
+        by_name = dict(zip(r.joint_names, r.q))
+        q.append([by_name[n] for n in HAND_JOINTS])
+    return HandPosture(mean_rotation(R_GH), np.mean(q, axis=0))
 
 
 @dataclass
@@ -297,6 +346,7 @@ class FeatureLearner:
             effectors=effectors,
             training_records=[r.record_id for r in records],
             perception=self.perception_config,
+            posture=hand_posture(records, R_CT),
         )
 
     def _locate(self, t: Tracer, f: tuple) -> Located:
@@ -349,26 +399,13 @@ def _variances(offs: np.ndarray, min_fraction: float) -> np.ndarray:
     return var
 
 
-def predict(
-    model: GraspModel,
-    backbone: Backbone,
-    frame: RgbdFrame | None = None,
-    perception: Perception | None = None,
-    tracer: Tracer | None = None,
-) -> GraspPrediction:
-    """Grasp points for a new frame: trace the kept features, vote, weighted mean."""
-    if backbone.name != model.backbone or tuple(backbone.roles) != tuple(model.roles):
-        raise LearningError(
-            f"the model was trained with backbone {model.backbone} {model.roles}, not "
-            f"{backbone.name} {tuple(backbone.roles)}"
-        )
-    if tracer is None:
-        perception = perception or perceive(frame, backbone, model.perception)
-        tracer = Tracer(backbone, perception, locate_at=model.config.locate_at)
-    p = tracer.p
-    R_CT = table_rotation(p)
+def locate_votes(model: GraspModel, backbone: Backbone, tracer: Tracer) -> dict[str, list[Vote]]:
+    """Traces the model's kept features on a perceived frame: per end effector, the
+    features that fired, with their positions and grasp-point votes (camera frame)."""
+    check_backbone(model, backbone)
+    R_CT = table_rotation(tracer.p)
     learner = FeatureLearner(backbone, model.config)
-    points, votes = {}, {}
+    votes = {}
     for e, em in model.effectors.items():
         found = []
         for f, offs in zip(em.features, em.offsets_T):
@@ -379,6 +416,16 @@ def predict(
             found.append(
                 Vote(tuple(f), loc.response, loc.p_C, loc.p_C + (R_CT @ offs[ok].T).T, loc.uv)
             )
+        votes[e] = found
+    return votes
+
+
+def grasp_points(model: GraspModel, votes: dict[str, list[Vote]]) -> dict[str, np.ndarray]:
+    """Response-weighted mean of the votes per end effector (conv5-max: the single
+    strongest feature). Raises ``LearningError`` when too few features fired."""
+    points = {}
+    for e, em in model.effectors.items():
+        found = votes.get(e, [])
         needed = max(1, min(model.config.min_votes, len(em.features)))
         if model.method == "conv5-max" and found:
             found = [max(found, key=lambda v: v.response)]
@@ -391,5 +438,31 @@ def predict(
         w = np.concatenate([np.full(len(v.votes_C), v.response) for v in found])
         allv = np.concatenate([v.votes_C for v in found])
         points[e] = (allv * w[:, None]).sum(0) / w.sum()
-        votes[e] = found
-    return GraspPrediction(points, votes, p)
+    return points
+
+
+def check_backbone(model: GraspModel, backbone: Backbone) -> None:
+    if backbone.name != model.backbone or tuple(backbone.roles) != tuple(model.roles):
+        raise LearningError(
+            f"the model was trained with backbone {model.backbone} {model.roles}, not "
+            f"{backbone.name} {tuple(backbone.roles)}"
+        )
+
+
+def predict(
+    model: GraspModel,
+    backbone: Backbone,
+    frame: RgbdFrame | None = None,
+    perception: Perception | None = None,
+    tracer: Tracer | None = None,
+) -> GraspPrediction:
+    """Grasp points for a new frame: trace the kept features, vote, weighted mean."""
+    check_backbone(model, backbone)
+    if tracer is None:
+        perception = perception or perceive(frame, backbone, model.perception)
+        tracer = Tracer(backbone, perception, locate_at=model.config.locate_at)
+    votes = locate_votes(model, backbone, tracer)
+    points = grasp_points(model, votes)
+    if model.method == "conv5-max":
+        votes = {e: [max(v, key=lambda x: x.response)] for e, v in votes.items() if v}
+    return GraspPrediction(points, votes, tracer.p)

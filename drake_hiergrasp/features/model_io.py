@@ -21,6 +21,7 @@ from drake_hiergrasp.features.learning import (
     EffectorModel,
     FeatureConfig,
     GraspModel,
+    HandPosture,
 )
 from drake_hiergrasp.perception.masked_cnn import CropConfig, PerceptionConfig
 from drake_hiergrasp.perception.segmentation import SegmentationConfig
@@ -63,6 +64,9 @@ def save_model(model: GraspModel, path: str | Path, overwrite: bool = False) -> 
     for e, em in model.effectors.items():
         arrays[f"{e}/offsets_T"] = em.offsets_T.astype(np.float64)
         arrays[f"{e}/variance"] = em.variance.astype(np.float64)
+    if model.posture is not None:
+        arrays["posture/R_GH"] = np.asarray(model.posture.R_GH, np.float64)
+        arrays["posture/q_hand"] = np.asarray(model.posture.q_hand, np.float64)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".partial.npz")
     np.savez_compressed(tmp, **arrays)
@@ -105,6 +109,12 @@ def load_model(path: str | Path, backbone: str | None = None) -> GraspModel:
             if offs.shape[:1] != (len(feats),) or var.shape != (len(feats),):
                 raise ModelFileError(f"{path}: the {e} arrays do not match its features")
             effectors[e] = EffectorModel(feats, offs, var)
+        posture = None
+        if "posture/R_GH" in arrays:
+            R_GH, q_hand = arrays["posture/R_GH"], arrays["posture/q_hand"]
+            if R_GH.shape != (3, 3) or q_hand.ndim != 1:
+                raise ModelFileError(f"{path}: the hand posture arrays are malformed")
+            posture = HandPosture(R_GH, q_hand)
         pc = meta["perception"]
         perception = PerceptionConfig(
             segmentation=SegmentationConfig(**pc["segmentation"]), crop=CropConfig(**pc["crop"])
@@ -120,6 +130,7 @@ def load_model(path: str | Path, backbone: str | None = None) -> GraspModel:
             effectors=effectors,
             training_records=list(meta["training_records"]),
             perception=perception,
+            posture=posture,
         )
     except ModelFileError:
         raise
