@@ -12,12 +12,22 @@ import traceback
 from pathlib import Path
 
 import click
+import numpy as np
 
 from drake_hiergrasp.dataset.store import DatasetError
+from drake_hiergrasp.features.model_io import ModelFileError
 from drake_hiergrasp.scene.objects import SceneError
 from drake_hiergrasp.sensing.rgbd import FrameError
 
-USER_ERRORS = (SceneError, FrameError, DatasetError, FileNotFoundError, FileExistsError, ValueError)
+USER_ERRORS = (
+    ModelFileError,
+    SceneError,
+    FrameError,
+    DatasetError,
+    FileNotFoundError,
+    FileExistsError,
+    ValueError,
+)
 
 
 def _fresh_dir(out: Path | None, stem: str, force: bool) -> Path:
@@ -103,13 +113,16 @@ def render(
 @click.option("--force", is_flag=True, help="Allow writing into a non-empty --out.")
 @click.pass_context
 def demo(ctx: click.Context, out: Path | None, force: bool) -> None:
-    """The main job on the built-in default scene.
+    """The main job on the built-in default: builds (or reuses) the small dataset, learns a
+    hier-feat model per grasp type, draws the feature figures, runs one simulated grasp
+    trial per type, and writes a report folder (summary.md, figures, meshcat HTML)."""
+    from drake_hiergrasp.report import run_demo
 
-    For now: renders R2's head-camera view (color, depth) of the default scene, an overview
-    of the robot at the table and a standalone meshcat HTML, and prints where they are.
-    """
     out = _fresh_dir(out, "demo", force)
     ctx.invoke(render, scenario_name="default", overrides=None, out=out, force=True, meshcat=True)
+    summary = run_demo(out, DEFAULT_SMALL_DATASET, echo=click.echo)
+    click.echo((out / "summary.md").read_text())
+    click.echo(f"demo finished in {summary['seconds'] / 60:.1f} min; the report is in {out}")
 
 
 DEFAULT_DATASET = Path("data") / "r2_grasps.h5"
@@ -283,6 +296,248 @@ def evaluate(what: str, dataset_path: Path, locate_at: str, out: Path) -> None:
         str(out),
     ]
     runpy.run_path(str(path), run_name="__main__")
+
+
+@cli.command()
+@click.option(
+    "--model",
+    "model_path",
+    type=click.Path(path_type=Path),
+    required=True,
+    help="A model of the object's grasp type ('hiergrasp train').",
+)
+@click.option(
+    "--object",
+    "object_name",
+    default="tumbler",
+    show_default=True,
+    help="Object name in --object-set.",
+)
+@click.option("--object-set", default="novel", show_default=True)
+@click.option(
+    "--xy",
+    nargs=2,
+    type=float,
+    default=(0.58, 0.20),
+    show_default=True,
+    help="Object position on the table, world x y (m).",
+)
+@click.option("--yaw", type=float, default=0.0, show_default=True, help="Object yaw (deg).")
+@click.option(
+    "--method",
+    type=click.Choice(["hier-feat", "point-cloud"]),
+    default="hier-feat",
+    show_default=True,
+)
+@click.option(
+    "--out",
+    type=click.Path(path_type=Path),
+    default=None,
+    help="Output folder (default: a new results/trial-<time> folder).",
+)
+@click.option("--force", is_flag=True, help="Allow writing into a non-empty --out.")
+@click.option(
+    "--meshcat",
+    "live",
+    is_flag=True,
+    help="Also serve live meshcat while the trial runs (localhost).",
+)
+def trial(model_path, object_name, object_set, xy, yaw, method, out, force, live) -> None:
+    """Simulate one grasp trial: perceive, pre-shape, close, lift; writes trial.json and a
+    meshcat HTML recording you can play back in a browser."""
+    import json
+
+    import torch
+
+    from drake_hiergrasp.features.model_io import load_model
+    from drake_hiergrasp.scene.scenario import PlacedObject
+    from drake_hiergrasp.trials import TrialConfig, run_trial
+
+    torch.set_num_threads(2)
+    model = load_model(model_path)
+    out = _fresh_dir(out, "trial", force)
+    cfg = TrialConfig(
+        object_name=object_name,
+        object_set=object_set,
+        pose=PlacedObject(name=object_name, xy=list(xy), yaw_deg=yaw),
+        method=method,
+        meshcat=live,
+        html=str(out / "trial.html"),
+    )
+    res = run_trial(cfg, model)
+    (out / "trial.json").write_text(json.dumps(res.as_dict(), indent=1) + "\n")
+    verdict = "success" if res.success else f"failure ({res.reason})"
+    click.echo(
+        f"{method} on {object_name}: {verdict}; lifted {100 * res.lift:.1f} cm, "
+        f"realtime factor {res.realtime_factor:.2f}; wrote {out}/trial.json and trial.html"
+    )
+
+
+def _points_json(prediction, X_WC) -> dict:
+    W = prediction.points_W(X_WC)
+    return {
+        "points_C": {k: v.tolist() for k, v in prediction.points_C.items()},
+        "points_W": {k: v.tolist() for k, v in W.items()},
+        "votes": {
+            e: [
+                {
+                    "feature": list(map(int, v.feature)),
+                    "response": float(v.response),
+                    "p_C": v.p_C.tolist(),
+                    "p_W": X_WC.multiply(v.p_C).tolist(),
+                    "votes_C": v.votes_C.tolist(),
+                }
+                for v in vs
+            ]
+            for e, vs in prediction.votes.items()
+        },
+    }
+
+
+@cli.command()
+@click.option(
+    "--model",
+    "model_path",
+    type=click.Path(path_type=Path),
+    required=True,
+    help="A trained model (.npz, 'hiergrasp train').",
+)
+@click.option(
+    "--color", type=click.Path(path_type=Path), required=True, help="Color image (PNG or JPEG)."
+)
+@click.option(
+    "--depth",
+    type=click.Path(path_type=Path),
+    required=True,
+    help="Depth: .npy in metres, or a 16-bit PNG with --depth-scale.",
+)
+@click.option(
+    "--depth-scale",
+    type=float,
+    default=None,
+    help="Depth units per metre (1000: millimetres, 5000: TUM RGB-D).",
+)
+@click.option(
+    "--intrinsics",
+    type=click.Path(path_type=Path),
+    default=None,
+    help="JSON with fx, fy, cx, cy (or K); or give --fx --fy --cx --cy.",
+)
+@click.option("--fx", type=float, default=None)
+@click.option("--fy", type=float, default=None)
+@click.option("--cx", type=float, default=None)
+@click.option("--cy", type=float, default=None)
+@click.option(
+    "--pose",
+    type=click.Path(path_type=Path),
+    default=None,
+    help="Camera pose X_WC: JSON {X_WC: 4x4}, .npy 4x4 or a .tf file "
+    "(default: the camera frame is the world).",
+)
+@click.option(
+    "--min-plane-fraction",
+    type=float,
+    default=None,
+    help="Fraction of the depth points the table plane must hold (default: the model's, "
+    "0.2); lower it for wide views where the table is small.",
+)
+@click.option(
+    "--out",
+    type=click.Path(path_type=Path),
+    default=None,
+    help="Output folder (default: a new results/predict-<time> folder).",
+)
+@click.option("--force", is_flag=True, help="Allow writing into a non-empty --out.")
+def predict(
+    model_path,
+    color,
+    depth,
+    depth_scale,
+    intrinsics,
+    fx,
+    fy,
+    cx,
+    cy,
+    pose,
+    min_plane_fraction,
+    out,
+    force,
+):
+    """Grasp points for one RGB-D frame given as files: grasp.json (camera and world
+    frames, per-feature votes) and grasp.png (the points drawn on the image)."""
+    import json
+
+    import torch
+
+    from drake_hiergrasp.features.learning import predict as predict_points
+    from drake_hiergrasp.features.model_io import load_model
+    from drake_hiergrasp.figures import save_prediction
+    from drake_hiergrasp.perception.backbones import make_backbone
+    from drake_hiergrasp.sensing.files import intrinsics as make_K
+    from drake_hiergrasp.sensing.files import load_frame
+
+    K = None
+    given = [v is not None for v in (fx, fy, cx, cy)]
+    if any(given) and not all(given):
+        raise FrameError("give all four of --fx --fy --cx --cy, or an --intrinsics file")
+    if all(given):
+        K = make_K(fx, fy, cx, cy)
+    torch.set_num_threads(2)
+    model = load_model(model_path)
+    if min_plane_fraction is not None:
+        import dataclasses
+
+        seg = dataclasses.replace(
+            model.perception.segmentation, min_plane_fraction=min_plane_fraction
+        )
+        model.perception = dataclasses.replace(model.perception, segmentation=seg)
+    frame = load_frame(color, depth, K, intrinsics, depth_scale, pose)
+    net = make_backbone(model.backbone, roles=tuple(model.roles))
+    prediction = predict_points(model, net, frame)
+    out = _fresh_dir(out, "predict", force)
+    data = {"model": str(model_path), "object_type": model.object_type, "method": model.method}
+    data |= _points_json(prediction, frame.X_WC)
+    (out / "grasp.json").write_text(json.dumps(data, indent=1) + "\n")
+    save_prediction(
+        out / "grasp.png",
+        frame.color,
+        frame.K,
+        prediction,
+        f"{model.method} {model.object_type} grasp points",
+    )
+    pts = ", ".join(f"{k} {np.round(v, 3).tolist()}" for k, v in prediction.points_C.items())
+    click.echo(f"grasp points (camera frame, m): {pts}; wrote {out}/grasp.json and grasp.png")
+
+
+@cli.command()
+@click.option(
+    "--dataset",
+    "dataset_path",
+    type=click.Path(path_type=Path),
+    default=DEFAULT_DATASET,
+    show_default=True,
+)
+@click.option(
+    "--out",
+    type=click.Path(path_type=Path),
+    default=None,
+    help="Output folder (default: a new results/figures-<time> folder).",
+)
+@click.option("--force", is_flag=True, help="Allow writing into a non-empty --out.")
+@click.option(
+    "--models-dir",
+    type=click.Path(path_type=Path),
+    default=None,
+    help="Folder with cylinder.npz / cuboid.npz to use (default: learn them).",
+)
+def figures(dataset_path, out, force, models_dir) -> None:
+    """The paper's Figs. 6-9 on our data: feature trees, location maps, grasp points and
+    votes on test images, and the clutter comparison with the baseline (PNG)."""
+    from drake_hiergrasp.report import write_figures
+
+    out = _fresh_dir(out, "figures", force)
+    paths = write_figures(dataset_path, out, models_dir)
+    click.echo(f"wrote {len(paths)} figures to {out}")
 
 
 def main(argv: list[str] | None = None) -> int:

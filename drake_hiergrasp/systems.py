@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform
-from pydrake.perception import BaseField, PointCloud
+from pydrake.perception import BaseField, Fields, PointCloud
 from pydrake.systems.framework import LeafSystem
 from pydrake.systems.sensors import CameraInfo, ImageDepth32F, ImageRgba8U
 
@@ -153,10 +153,10 @@ class MaskedCnnPerceiver(LeafSystem):
 
     def _calc_cloud(self, context, output):
         out = self._perception.Eval(context)
-        cloud = PointCloud(0, BaseField.kXYZs)
+        cloud = PointCloud(0, Fields(BaseField.kXYZs))
         if out.perception is not None:
             pts = object_points_W(out.perception)
-            cloud = PointCloud(len(pts), BaseField.kXYZs)
+            cloud = PointCloud(len(pts), Fields(BaseField.kXYZs))
             cloud.mutable_xyzs()[:] = pts.T
         output.set_value(cloud)
 

@@ -87,7 +87,8 @@ class TrialConfig:
     """Live meshcat (targets and features drawn as spheres)."""
     html: str = ""
     """Write a standalone meshcat HTML recording of the trial here (implies meshcat)."""
-    seed: int = 0
+    time_step: float | None = None
+    """Override of the plant's time step (s); None keeps the scenario's (2 ms)."""
 
 
 @dataclass
@@ -135,7 +136,12 @@ def trial_scenario(config: TrialConfig) -> Scenario:
     base = load_scenario(config.scenario)
     pose = config.pose or PlacedObject(name=config.object_name)
     pose = dataclasses.replace(pose, name=config.object_name)
-    return dataclasses.replace(base, object_set=config.object_set, objects=[pose])
+    scenario = dataclasses.replace(base, object_set=config.object_set, objects=[pose])
+    if config.time_step is not None:
+        scenario.plant_config = dataclasses.replace(
+            scenario.plant_config, time_step=config.time_step
+        )
+    return scenario
 
 
 @dataclass
@@ -216,7 +222,12 @@ def build_grasp_diagram(
         raise ValueError(f"unknown trial method '{config.method}'; choose from {TRIAL_METHODS}")
 
     q0 = np.array(list(scenario.r2.arm_initial) + list(scenario.r2.hand_initial))
-    controller = b.AddSystem(SequencedGraspController(plant, scene.r2.model, config.controller, q0))
+    controller = b.AddSystem(
+        SequencedGraspController(
+            plant, scene.r2.model, config.controller, q0, scene.scene_graph.model_inspector()
+        )
+    )
+    b.Connect(plant.get_contact_results_output_port(), controller.GetInputPort("contact_results"))
     controller.set_name("sequenced_grasp_controller")
     b.Connect(generator.get_output_port(0), controller.targets_input_port())
     b.Connect(plant.get_state_output_port(), controller.plant_state_input_port())
@@ -303,7 +314,8 @@ def run_trial(
         draw_targets(g.meshcat, targets, feats)
     modes = [(0.0, ctrl.mode(cc).name.lower())]
     reason = ""
-    moved_before_close = 0.0
+    moved_before_close = tilt_before_close = 0.0
+    disturbed = ""
     while ctx.get_time() < config.max_time:
         sim.AdvanceTo(ctx.get_time() + 0.1)
         m = ctrl.mode(cc)
@@ -311,21 +323,17 @@ def run_trial(
             modes.append((round(ctx.get_time(), 3), m.name.lower()))
         X = body.EvalPoseInWorld(pc)
         if m <= Mode.HAND:
-            moved_before_close = max(
-                moved_before_close, float(np.linalg.norm(X.translation() - X0.translation()))
-            )
+            d = float(np.linalg.norm(X.translation() - X0.translation()))
+            moved_before_close = max(moved_before_close, d)
+            tilt_before_close = max(tilt_before_close, _angle_deg(X, X0))
+            if (d > 0.01 or tilt_before_close > 5) and not disturbed:
+                stage = int(cc.get_discrete_state(0).value()[22])
+                disturbed = f"{m.name.lower()} phase (stage {stage}) at {ctx.get_time():.1f} s"
         if m in (Mode.DONE, Mode.FAILED):
             break
     sim_time = ctx.get_time()
     X = body.EvalPoseInWorld(pc)
     lift = float(X.translation()[2] - X0.translation()[2])
-    tilt = float(
-        np.degrees(
-            np.arccos(
-                np.clip((np.trace(X.rotation().matrix() @ X0.rotation().matrix().T) - 1) / 2, -1, 1)
-            )
-        )
-    )
     held = _touches_hand(g, pc, body)
     mode = ctrl.mode(cc)
     if mode == Mode.FAILED:
@@ -334,10 +342,11 @@ def run_trial(
         reason = f"timed out after {sim_time:.1f} s in the {mode.name.lower()} phase"
     elif lift >= config.lift_success and held:
         reason = ""
-    elif lift < 0.01 and (tilt > 30 or moved_before_close > 0.03):
+    elif lift < 0.01 and (tilt_before_close > 20 or moved_before_close > 0.03):
         reason = (
             f"knocked over: the object moved {moved_before_close * 100:.1f} cm and turned "
-            f"{tilt:.0f} deg before the hand closed"
+            f"{tilt_before_close:.0f} deg before the hand closed (first moved in the "
+            f"{disturbed or 'approach'})"
         )
     else:
         reason = f"object slipped: it rose {lift * 100:.1f} cm" + (
@@ -367,6 +376,11 @@ def run_trial(
         },
         html=html,
     )
+
+
+def _angle_deg(X: RigidTransform, X0: RigidTransform) -> float:
+    R = X.rotation().matrix() @ X0.rotation().matrix().T
+    return float(np.degrees(np.arccos(np.clip((np.trace(R) - 1) / 2, -1, 1))))
 
 
 def _touches_hand(g: GraspDiagram, plant_context, body) -> bool:

@@ -63,3 +63,20 @@ def squeezenet():
 
     torch.set_num_threads(2)
     return make_backbone("squeezenet1_1")
+
+
+@pytest.fixture(scope="session")
+def small_models(small_dataset, squeezenet, tmp_path_factory):
+    """hier-feat models of both grasp types learned from the small dataset, saved to files:
+    {type: path}."""
+    from drake_hiergrasp.dataset.store import GraspDataset
+    from drake_hiergrasp.features.learning import FeatureLearner
+    from drake_hiergrasp.features.model_io import save_model
+
+    out = tmp_path_factory.mktemp("models")
+    paths = {}
+    with GraspDataset.open(small_dataset) as ds:
+        for t in ("cylinder", "cuboid"):
+            records = [ds[i] for i in ds.select(grasp_type=t, split="single")]
+            paths[t] = save_model(FeatureLearner(squeezenet).learn(records), out / f"{t}.npz")
+    return paths

@@ -74,7 +74,7 @@ class GraspTargets:
     @staticmethod
     def none(reason: str, source: str = "") -> GraspTargets:
         z = np.full(3, np.nan)
-        return GraspTargets(z, z, z, None, False, reason, source)
+        return GraspTargets(z, z, z, ok=False, reason=reason, source=source)
 
 
 FLEXION = np.array([0, 1, 1, 1, 0, 1, 1, 0, 1, 1, 1, 1], float)
@@ -114,6 +114,13 @@ class ControllerConfig:
     orientation_length: float = 0.1
     """Going in (pre-grasp → target), orientation joins position in one task; an angle
     error of 1 rad weighs as much as this many metres."""
+    contact_stop_force: float = float("inf")
+    """Going in, the arm stops when R2 touches the object this hard (N) (needs the
+    ``contact_results`` input). Off by default: measured on the 50 novel-object trials,
+    stopping at 1 N (with 4 N for the hand phase) lowered hier-feat's success from 42 %
+    to 32 % (fewer objects knocked over, more grasps that never closed on the object)."""
+    hand_contact_force: float = float("inf")
+    """The hand phase hands over to closing when the contact force exceeds this (N)."""
     hand_gain: float = 4.0
     max_joint_speed: float = 0.8
     """Largest commanded joint speed (rad/s)."""
@@ -130,7 +137,7 @@ class ControllerConfig:
     """... or, if the orientation cannot get there (joint limits), after this long (s)."""
     """The pre-grasp is reached when the hand is also within this angle of its
     preferred orientation (so that it turns before it goes in)."""
-    arm_tolerance: float = 0.004
+    arm_tolerance: float = 0.008
     """Arm phase converged: |p_WH − target| below this (m) ..."""
     approach_tolerance: float = 0.015
     """... or, for the pre-grasp point, below this (m) ..."""
@@ -164,6 +171,12 @@ class ControllerConfig:
     unreachable for R2's left hand and fail the trial at once."""
     joint_margin: float = 0.02
     """Commands stay this far inside the joint limits (rad)."""
+
+
+def plant_world_index():
+    from pydrake.multibody.tree import BodyIndex
+
+    return BodyIndex(0)
 
 
 class _Kinematics:
@@ -267,7 +280,11 @@ class SequencedGraspController(LeafSystem):
         model,
         config: ControllerConfig | None = None,
         q_initial: np.ndarray | None = None,
+        inspector=None,
     ):
+        """``inspector`` (the SceneGraph's model inspector) enables the ``contact_results``
+        input: the hand then stops going in as soon as it touches the object (a guarded
+        move), rather than pushing it."""
         super().__init__()
         self.cfg = config or ControllerConfig()
         self.kin = _Kinematics(plant, model)
@@ -296,6 +313,15 @@ class SequencedGraspController(LeafSystem):
         self.DeclareVectorOutputPort("desired_state", BasicVector(2 * len(act)), self._calc_desired)
         self.DeclareVectorOutputPort("mode", BasicVector(1), self._calc_mode)
         self.DeclareVectorOutputPort("phi", BasicVector(1), self._calc_phi)
+        self._inspector = inspector
+        self._robot_bodies = set(plant.GetBodyIndices(model))
+        self._contact_port = None
+        if inspector is not None:
+            from pydrake.multibody.plant import ContactResults
+
+            self._contact_port = self.DeclareAbstractInputPort(
+                "contact_results", AbstractValue.Make(ContactResults())
+            )
         self.DeclareInitializationUnrestrictedUpdateEvent(self._initialize)
         self.DeclarePeriodicUnrestrictedUpdateEvent(self.cfg.period, 0.0, self._update)
 
@@ -347,6 +373,32 @@ class SequencedGraspController(LeafSystem):
         return ""
 
     # -- events -----------------------------------------------------------------------
+    def contact_force(self, context) -> float:
+        """Total contact force (N) between R2 and anything but R2 and the world (table)."""
+        if self._contact_port is None or not self._contact_port.HasValue(context):
+            return 0.0
+        results = self._contact_port.Eval(context)
+        plant, robot, world = self._plant, self._robot_bodies, plant_world_index()
+        total = 0.0
+        pairs = []
+        for k in range(results.num_hydroelastic_contacts()):
+            info = results.hydroelastic_contact_info(k)
+            s = info.contact_surface()
+            a, b = (
+                plant.GetBodyFromFrameId(self._inspector.GetFrameId(i)).index()
+                for i in (s.id_M(), s.id_N())
+            )
+            pairs.append((a, b, np.linalg.norm(info.F_Ac_W().translational())))
+        for k in range(results.num_point_pair_contacts()):
+            info = results.point_pair_contact_info(k)
+            pairs.append(
+                (info.bodyA_index(), info.bodyB_index(), np.linalg.norm(info.contact_force()))
+            )
+        for a, b, f in pairs:
+            if (a in robot) != (b in robot) and world not in (a, b):
+                total += f
+        return float(total)
+
     def _measured(self, context) -> np.ndarray:
         x = self._state_port.Eval(context)
         return x[self.kin.q_index]
@@ -499,7 +551,11 @@ class SequencedGraspController(LeafSystem):
             rate = abs(x[21] - phi) / cfg.period if np.isfinite(x[21]) else np.inf
             x[21] = phi
             tol = cfg.arm_tolerance if stage == 2 else cfg.approach_tolerance
-            if (
+            if stage == 2 and self.contact_force(context) > cfg.contact_stop_force:
+                # Touched the object: stop where the arm is (it lags its command).
+                q_d[self._arm] = q[self._arm]
+                self._enter(x, Mode.HAND, t)
+            elif (
                 np.sqrt(phi) < tol
                 and np.sqrt(rate) < cfg.rate_tolerance
                 and tracking < cfg.tracking_tolerance
@@ -524,15 +580,18 @@ class SequencedGraspController(LeafSystem):
             phi = self._hand_step(q_d, targets)
             rate = abs(x[21] - phi) / cfg.period if np.isfinite(x[21]) else np.inf
             x[21] = phi
-            if (np.sqrt(phi / 2) < cfg.hand_tolerance and np.sqrt(rate) < cfg.rate_tolerance) or (
-                dt_mode > cfg.hand_timeout
+            if (
+                (np.sqrt(phi / 2) < cfg.hand_tolerance and np.sqrt(rate) < cfg.rate_tolerance)
+                or dt_mode > cfg.hand_timeout
+                or self.contact_force(context) > cfg.hand_contact_force
             ):
                 self._enter(x, Mode.CLOSE, t)
                 x[23:35] = q_d[7:19]
         elif mode == Mode.CLOSE:
             s = min(1.0, dt_mode / cfg.close_time)
             # Thumb and index press toward each other along the grasp axis (their targets
-            # pulled together); the other fingers curl by close_delta.
+            # pulled together by ``squeeze``: the object stops them, the PD gains set the
+            # grip); the other fingers curl by close_delta.
             squeezed = self._squeezed(targets, s * cfg.squeeze)
             self._hand_step(q_d, squeezed, self._fingers)
             others = np.clip(

@@ -1,0 +1,212 @@
+"""Paper Table III: simulated grasp trials on the 10 novel objects, hier-feat vs point cloud.
+
+Reproduce:  .venv/bin/python experiments/grasp_trials.py [--workers 2]
+(needs data/r2_grasps.h5: '.venv/bin/hiergrasp dataset build')
+
+One model per grasp type is learned from all 60 single-object records of the training
+objects of that type (cached in data/models/). Each novel object is tried at the 5 resting
+poses of its records in the dataset's ``novel`` split (random poses on the table, drawn when
+the dataset was built), by both methods: the same poses for both. The head camera renders
+the scene, the diagram perceives, pre-shapes, closes and lifts; a trial succeeds when the
+object ends at least 10 cm higher and still in the hand 2 s after the lift.
+Writes experiments/results/grasp_trials.{json,md} and one meshcat HTML per object (its
+first hier-feat trial) to results/grasp_trials/.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import sys
+import time
+from collections import defaultdict
+from pathlib import Path
+
+sys.path.insert(0, __file__.rsplit("/", 1)[0])
+from _common import parser, write  # noqa: E402
+
+PAPER = {
+    "point-cloud": {"cylinder": 0.36, "cuboid": 0.52},
+    "hier-feat": {"cylinder": 1.0, "cuboid": 0.96},
+}
+_WORKER: dict = {}
+
+
+def trained_model(dataset: str, grasp_type: str, models_dir: Path, backbone):
+    """The hier-feat model of ``grasp_type`` from all training records (cached)."""
+    from drake_hiergrasp.dataset.store import GraspDataset
+    from drake_hiergrasp.features.learning import FeatureConfig, FeatureLearner
+    from drake_hiergrasp.features.model_io import load_model, save_model
+
+    path = models_dir / f"{grasp_type}.npz"
+    if path.exists():
+        return load_model(path, backbone=backbone.name)
+    with GraspDataset.open(dataset) as ds:
+        records = [ds[i] for i in ds.select(grasp_type=grasp_type, split="single")]
+    print(f"learning the {grasp_type} model from {len(records)} records ...", flush=True)
+    model = FeatureLearner(backbone, FeatureConfig()).learn(records)
+    save_model(model, path)
+    return model
+
+
+def _init(dataset: str, models_dir: str) -> None:
+    import torch
+
+    from drake_hiergrasp.features.model_io import load_model
+    from drake_hiergrasp.perception.backbones import make_backbone
+
+    torch.set_num_threads(1)
+    _WORKER["net"] = make_backbone()
+    _WORKER["models"] = {
+        t: load_model(Path(models_dir) / f"{t}.npz") for t in ("cylinder", "cuboid")
+    }
+
+
+def _run(job: dict) -> dict:
+    from drake_hiergrasp.scene.scenario import PlacedObject
+    from drake_hiergrasp.trials import TrialConfig, run_trial
+
+    cfg = TrialConfig(
+        object_name=job["object"],
+        pose=PlacedObject(**job["pose"]),
+        method=job["method"],
+        html=job.get("html", ""),
+    )
+    res = run_trial(cfg, _WORKER["models"][job["type"]], _WORKER["net"])
+    return job | {"result": res.as_dict()}
+
+
+def jobs_from_dataset(dataset: str, per_object: int, html_dir: Path) -> list[dict]:
+    import dataclasses
+
+    from drake_hiergrasp.dataset.store import GraspDataset
+    from drake_hiergrasp.scene.objects import load_object_set
+    from drake_hiergrasp.trials import TRIAL_METHODS, placed_object
+
+    specs = load_object_set("novel")
+    jobs = []
+    seen = defaultdict(int)
+    with GraspDataset.open(dataset) as ds:
+        for i in ds.select(split="novel"):
+            r = ds[i]
+            k = seen[r.object_name]
+            if k >= per_object:
+                continue
+            seen[r.object_name] += 1
+            pose = dataclasses.asdict(placed_object(specs[r.object_name], r.X_WO))
+            for method in TRIAL_METHODS:
+                job = {
+                    "object": r.object_name,
+                    "type": specs[r.object_name].grasp_type,
+                    "trial": k,
+                    "record": r.record_id,
+                    "method": method,
+                    "pose": pose,
+                }
+                if k == 0 and method == "hier-feat":
+                    job["html"] = str(html_dir / f"{r.object_name}.html")
+                jobs.append(job)
+    return jobs
+
+
+def main() -> None:
+    p = parser(__doc__)
+    p.add_argument("--workers", type=int, default=2, help="parallel trial processes")
+    p.add_argument("--trials-per-object", type=int, default=5)
+    p.add_argument("--models-dir", type=Path, default=Path("data/models"))
+    p.add_argument("--html-dir", type=Path, default=Path("results/grasp_trials"))
+    args = p.parse_args()
+    import torch
+    from tqdm import tqdm
+
+    from drake_hiergrasp.perception.backbones import make_backbone
+
+    torch.set_num_threads(2)
+    args.models_dir.mkdir(parents=True, exist_ok=True)
+    args.html_dir.mkdir(parents=True, exist_ok=True)
+    net = make_backbone(args.backbone)
+    t0 = time.perf_counter()
+    for t in ("cylinder", "cuboid"):
+        trained_model(args.dataset, t, args.models_dir, net)
+    learn_s = time.perf_counter() - t0
+    jobs = jobs_from_dataset(args.dataset, args.trials_per_object, args.html_dir)
+    t1 = time.perf_counter()
+    results = []
+    ctx = mp.get_context("spawn")
+    with ctx.Pool(args.workers, _init, (args.dataset, str(args.models_dir))) as pool:
+        for out in tqdm(pool.imap_unordered(_run, jobs), total=len(jobs), desc="trials"):
+            results.append(out)
+    trials_s = time.perf_counter() - t1
+    results.sort(key=lambda j: (j["type"], j["object"], j["method"], j["trial"]))
+
+    objects: dict = defaultdict(lambda: defaultdict(int))
+    per_type: dict = defaultdict(lambda: defaultdict(list))
+    reasons: dict = defaultdict(lambda: defaultdict(int))
+    rtf = []
+    for j in results:
+        r = j["result"]
+        objects[j["object"]][j["method"]] += int(r["success"])
+        per_type[j["type"]][j["method"]].append(r["success"])
+        if not r["success"]:
+            reasons[j["method"]][r["reason"].split(":")[0]] += 1
+        if r["sim_time"] > 1:
+            rtf.append(r["realtime_factor"])
+    n = args.trials_per_object
+    methods = ("point-cloud", "hier-feat")
+    result = {
+        "trials": n,
+        "objects": {o: dict(v) for o, v in objects.items()},
+        "success_rate": {
+            m: sum(sum(per_type[t][m]) for t in per_type)
+            / max(1, sum(len(per_type[t][m]) for t in per_type))
+            for m in methods
+        },
+        "success_rate_by_type": {
+            t: {m: sum(v[m]) / max(1, len(v[m])) for m in methods} for t, v in per_type.items()
+        },
+        "failure_reasons": {m: dict(v) for m, v in reasons.items()},
+        "realtime_factor": {
+            "median": float(sorted(rtf)[len(rtf) // 2]) if rtf else None,
+            "min": min(rtf) if rtf else None,
+        },
+        "learning_s": learn_s,
+        "trials_s": trials_s,
+        "workers": args.workers,
+        "paper": PAPER,
+        "trial_results": results,
+    }
+    lines = [
+        "| object | type | point cloud | hier-feat |",
+        "|---|---|---|---|",
+    ]
+    types = {j["object"]: j["type"] for j in results}
+    for o in sorted(objects, key=lambda o: (types[o], o)):
+        lines.append(
+            f"| {o} | {types[o]} | {objects[o]['point-cloud']}/{n} | {objects[o]['hier-feat']}/{n} |"
+        )
+    for t, v in sorted(result["success_rate_by_type"].items()):
+        lines.append(
+            f"| **{t}s** | | **{100 * v['point-cloud']:.0f} %** (paper "
+            f"{100 * PAPER['point-cloud'][t]:.0f} %) | **{100 * v['hier-feat']:.0f} %** "
+            f"(paper {100 * PAPER['hier-feat'][t]:.0f} %) |"
+        )
+    sr = result["success_rate"]
+    lines.append(
+        f"| **all** | | **{100 * sr['point-cloud']:.0f} %** | **{100 * sr['hier-feat']:.0f} %** |"
+    )
+    md = "\n".join(
+        ["# Table III: simulated grasp trials on novel objects", "", *lines, ""]
+        + [
+            "Failure reasons: "
+            + "; ".join(f"{m}: {dict(v)}" for m, v in result["failure_reasons"].items()),
+            "",
+            f"Realtime factor per trial (perception excluded): median "
+            f"{result['realtime_factor']['median']:.2f}, min {result['realtime_factor']['min']:.2f}. "
+            f"Trials took {trials_s / 60:.1f} min with {args.workers} workers "
+            f"(+ {learn_s / 60:.1f} min learning the two models).",
+        ]
+    )
+    write(args, "grasp_trials", result, md, "python experiments/grasp_trials.py")
+
+
+if __name__ == "__main__":
+    main()

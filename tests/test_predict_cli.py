@@ -1,0 +1,172 @@
+"""``hiergrasp predict`` on real RGB-D frames (Primesense .npy, TUM 16-bit PNG) and the
+errors a user can act on."""
+
+import json
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from drake_hiergrasp.cli import main
+
+REAL = Path(__file__).resolve().parents[2] / "shared" / "real_rgbd"
+
+
+@pytest.fixture(scope="module")
+def real():
+    if not REAL.is_dir():
+        pytest.skip("shared/real_rgbd is not beside the checkout")
+    return REAL
+
+
+def _run(args, capsys):
+    rc = main(args)
+    cap = capsys.readouterr()
+    return rc, cap.out + cap.err
+
+
+def test_predict_on_a_primesense_frame(real, small_models, tmp_path, capsys):
+    out = tmp_path / "ps"
+    rc, text = _run(
+        [
+            "predict",
+            "--model",
+            str(small_models["cuboid"]),
+            "--color",
+            str(real / "primesense_single" / "color_4.png"),
+            "--depth",
+            str(real / "primesense_single" / "depth_4.npy"),
+            "--intrinsics",
+            str(real / "primesense.intr"),
+            "--pose",
+            str(real / "primesense.tf"),
+            "--out",
+            str(out),
+        ],
+        capsys,
+    )
+    assert rc == 0, text
+    data = json.loads((out / "grasp.json").read_text())
+    for e in ("hand_frame", "thumb_tip", "index_tip"):
+        p_C = np.array(data["points_C"][e])
+        assert 0.3 < p_C[2] < 1.5  # in front of the overhead camera, near the mat
+        assert len(data["votes"][e]) >= 1
+    # World frame: the .tf pose puts the camera about 0.87 m above the world origin.
+    assert abs(np.array(data["points_W"]["thumb_tip"])[2]) < 0.3
+    assert cv2.imread(str(out / "grasp.png")) is not None
+
+
+def test_predict_on_a_tum_frame_with_fx_options(real, small_models, tmp_path, capsys):
+    out = tmp_path / "tum"
+    args = [
+        "predict",
+        "--model",
+        str(small_models["cuboid"]),
+        "--color",
+        str(real / "tum" / "TUM_color.png"),
+        "--depth",
+        str(real / "tum" / "TUM_depth.png"),
+        "--fx",
+        "525",
+        "--fy",
+        "525",
+        "--cx",
+        "319.5",
+        "--cy",
+        "239.5",
+        "--out",
+        str(out),
+    ]
+    rc, text = _run(args, capsys)
+    assert rc == 2 and "--depth-scale" in text and "Traceback" not in text
+    rc, text = _run(args + ["--depth-scale", "5000"], capsys)
+    # The desk is a small part of this wide view: the default refuses it, clearly.
+    assert rc == 2 and "no table plane" in text
+    args += ["--depth-scale", "5000", "--min-plane-fraction", "0.05"]
+    rc, text = _run(args, capsys)
+    assert rc == 0, text
+    assert (out / "grasp.json").exists() and (out / "grasp.png").exists()
+    # The output folder is not overwritten without --force.
+    rc, text = _run(args, capsys)
+    assert rc == 2 and "--force" in text
+
+
+def test_predict_errors_are_one_clear_line(real, small_models, tmp_path, capsys):
+    model = str(small_models["cuboid"])
+    color = str(real / "primesense_single" / "color_0.png")
+    depth_m = np.load(real / "primesense_single" / "depth_0.npy")
+    mm = tmp_path / "depth_mm.npy"
+    np.save(mm, depth_m * 1000)
+    base = ["predict", "--model", model, "--color", color, "--out", str(tmp_path / "o")]
+    cases = [
+        (["--depth", str(mm), "--intrinsics", str(real / "primesense.intr")], "millimetres"),
+        (["--depth", str(real / "primesense_single" / "depth_0.npy")], "intrinsics"),
+        (
+            [
+                "--depth",
+                str(tmp_path / "missing.npy"),
+                "--fx",
+                "1",
+                "--fy",
+                "1",
+                "--cx",
+                "1",
+                "--cy",
+                "1",
+            ],
+            "does not exist",
+        ),
+        (["--depth", str(real / "primesense_single" / "depth_0.npy"), "--fx", "525"], "all four"),
+    ]
+    # A frame where the learned features do not fire: said so, not guessed.
+    cases.append(
+        (
+            [
+                "--depth",
+                str(real / "primesense_single" / "depth_0.npy"),
+                "--intrinsics",
+                str(real / "primesense.intr"),
+            ],
+            "too few features fired",
+        )
+    )
+    for extra, needle in cases:
+        rc, text = _run(base + extra, capsys)
+        assert rc == 2, text
+        assert needle in text and "Traceback" not in text
+        assert len(text.strip().splitlines()) == 1
+    truncated = tmp_path / "bad.npz"
+    truncated.write_bytes(Path(model).read_bytes()[:200])
+    rc, text = _run(
+        [
+            "predict",
+            "--model",
+            str(truncated),
+            "--color",
+            color,
+            "--depth",
+            str(real / "primesense_single" / "depth_4.npy"),
+            "--intrinsics",
+            str(real / "primesense.intr"),
+        ],
+        capsys,
+    )
+    assert rc == 2 and "truncated" in text
+    small = tmp_path / "small.png"
+    cv2.imwrite(str(small), cv2.imread(color)[:240, :320])
+    rc, text = _run(
+        [
+            "predict",
+            "--model",
+            model,
+            "--color",
+            str(small),
+            "--depth",
+            str(real / "primesense_single" / "depth_4.npy"),
+            "--intrinsics",
+            str(real / "primesense.intr"),
+        ],
+        capsys,
+    )
+    assert rc == 2 and "differ in size" in text

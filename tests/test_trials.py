@@ -1,0 +1,206 @@
+"""The Drake diagram: perception LeafSystems' ports, the sequenced controller, grasp trials."""
+
+import numpy as np
+import pytest
+from pydrake.common.value import AbstractValue
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.primitives import ConstantValueSource
+
+from drake_hiergrasp.control.grasp_controller import (
+    ControllerConfig,
+    GraspTargets,
+    Mode,
+    SequencedGraspController,
+)
+from drake_hiergrasp.robot.r2 import HAND_FRAME
+from drake_hiergrasp.sensing.rgbd import RgbdFrame
+from drake_hiergrasp.systems import (
+    GraspPointGenerator,
+    HierarchicalFeatureLocator,
+    MaskedCnnPerceiver,
+    PointCloudGraspGenerator,
+    RgbdPlayback,
+)
+
+
+@pytest.fixture(scope="module")
+def cylinder_records(small_dataset):
+    from drake_hiergrasp.dataset.store import GraspDataset
+
+    with GraspDataset.open(small_dataset) as ds:
+        return [ds[i] for i in ds.select(grasp_type="cylinder", split="single")]
+
+
+@pytest.fixture(scope="module")
+def cylinder_model(small_models):
+    from drake_hiergrasp.features.model_io import load_model
+
+    return load_model(small_models["cylinder"])
+
+
+def _pipeline(frame, model, net, point_cloud=False):
+    """Playback → perceiver → locator → generator, as in the trial diagram."""
+    b = DiagramBuilder()
+    play = b.AddSystem(RgbdPlayback(frame))
+    perceiver = b.AddSystem(MaskedCnnPerceiver(net, model.perception))
+    for name in ("color_image", "depth_image_32f", "camera_pose", "camera_info"):
+        b.Connect(play.GetOutputPort(name), perceiver.GetInputPort(name))
+    locator = None
+    if point_cloud:
+        tips = {"T": np.array([0.12, 0.05, 0.03]), "I": np.array([0.15, -0.03, 0.04])}
+        gen = b.AddSystem(PointCloudGraspGenerator(model, tips))
+        b.Connect(perceiver.GetOutputPort("perception"), gen.get_input_port(0))
+    else:
+        locator = b.AddSystem(HierarchicalFeatureLocator(model, net))
+        gen = b.AddSystem(GraspPointGenerator(model))
+        b.Connect(perceiver.GetOutputPort("perception"), locator.get_input_port(0))
+        b.Connect(locator.get_output_port(0), gen.get_input_port(0))
+    d = b.Build()
+    ctx = d.CreateDefaultContext()
+
+    def out(system, port):
+        return system.GetOutputPort(port).Eval(system.GetMyContextFromRoot(ctx))
+
+    return perceiver, locator, gen, out
+
+
+def test_playback_perceiver_locator_generator_ports(cylinder_records, cylinder_model, squeezenet):
+    r = cylinder_records[0]
+    perceiver, locator, gen, out = _pipeline(r.frame, cylinder_model, squeezenet)
+    p = out(perceiver, "perception")
+    assert p.error == "" and p.perception is not None
+    assert p.perception.mask.sum() > 500
+    cloud = out(perceiver, "point_cloud")
+    xyz = cloud.xyzs().T
+    X_WO = r.X_WO.translation()
+    # The object's points lie around the object's true position.
+    assert len(xyz) > 300
+    assert np.linalg.norm(np.median(xyz, 0)[:2] - X_WO[:2]) < 0.04
+    feats = out(locator, "features")
+    assert feats.error == ""
+    assert {len(v) for v in feats.votes.values()} and all(len(v) >= 3 for v in feats.votes.values())
+    targets = out(gen, "targets")
+    assert targets.ok and targets.source == "hier-feat"
+    # On a training record the targets land near the demonstration.
+    gt = {k: r.frame.X_WC.multiply(v) for k, v in r.targets_C.items()}
+    assert np.linalg.norm(targets.p_WT - gt["thumb_tip"]) < 0.03
+    assert np.linalg.norm(targets.p_WI - gt["index_tip"]) < 0.03
+    # The hand orientation comes from the tips and the demonstrated posture.
+    R_CH = np.asarray(r.X_CF[HAND_FRAME])[:3, :3]
+    R_WH = r.frame.X_WC.rotation().matrix() @ R_CH
+    cos = (np.trace(targets.R_WH.T @ R_WH) - 1) / 2
+    assert np.degrees(np.arccos(np.clip(cos, -1, 1))) < 35
+    assert targets.q_preshape.shape == (12,)
+
+
+def test_point_cloud_generator_centres_the_grasp_on_the_cloud(
+    cylinder_records, cylinder_model, squeezenet
+):
+    r = cylinder_records[1]
+    perceiver, _, gen, out = _pipeline(r.frame, cylinder_model, squeezenet, point_cloud=True)
+    t = out(gen, "targets")
+    assert t.ok and t.source == "point-cloud"
+    centre = np.mean(out(perceiver, "point_cloud").xyzs().T, axis=0)
+    np.testing.assert_allclose((t.p_WT + t.p_WI) / 2, centre, atol=1e-5)
+    # Thumb and index lie across the camera's horizontal viewing direction (T → I away).
+    view = centre - r.frame.X_WC.translation()
+    assert (t.p_WI - t.p_WT)[:2] @ view[:2] > 0
+
+
+def test_empty_depth_travels_down_as_a_reason(cylinder_records, cylinder_model, squeezenet):
+    r = cylinder_records[0]
+    bad = RgbdFrame(r.frame.color, np.full_like(r.frame.depth, np.nan), r.frame.K, r.frame.X_WC)
+    perceiver, locator, gen, out = _pipeline(bad, cylinder_model, squeezenet)
+    p = out(perceiver, "perception")
+    assert p.perception is None and "depth" in p.error
+    assert out(locator, "features").error
+    t = out(gen, "targets")
+    assert not t.ok and "depth" in t.reason
+
+
+def _controller_sim(targets: GraspTargets, config: ControllerConfig | None = None):
+    from drake_hiergrasp.control.position import add_gravity_compensation
+    from drake_hiergrasp.scene.build import build_scene
+    from drake_hiergrasp.scene.scenario import load_scenario
+
+    scenario = load_scenario("default", text="objects: []")
+    scene = build_scene(scenario)
+    b, plant = scene.builder, scene.plant
+    q0 = np.array(list(scenario.r2.arm_initial) + list(scenario.r2.hand_initial))
+    ctrl = b.AddSystem(SequencedGraspController(plant, scene.r2.model, config, q0))
+    src = b.AddSystem(ConstantValueSource(AbstractValue.Make(targets)))
+    b.Connect(src.get_output_port(), ctrl.targets_input_port())
+    b.Connect(plant.get_state_output_port(), ctrl.plant_state_input_port())
+    b.Connect(
+        ctrl.GetOutputPort("desired_state"), plant.get_desired_state_input_port(scene.r2.model)
+    )
+    add_gravity_compensation(b, scene)
+    sim = Simulator(b.Build())
+    return sim, plant, ctrl
+
+
+@pytest.mark.slow
+def test_controller_converges_on_a_reachable_target():
+    p_WH = np.array([0.45, 0.12, 0.90])
+    targets = GraspTargets(p_WH, p_WH + [0.10, 0.06, -0.03], p_WH + [0.14, 0.0, -0.03])
+    cfg = ControllerConfig(hand_timeout=0.5)
+    sim, plant, ctrl = _controller_sim(targets, cfg)
+    ctx = sim.get_mutable_context()
+    cc = ctrl.GetMyContextFromRoot(ctx)
+    sim.Initialize()
+    while ctx.get_time() < 8 and ctrl.mode(cc) == Mode.ARM:
+        sim.AdvanceTo(ctx.get_time() + 0.1)
+    assert ctrl.mode(cc) == Mode.HAND, ctrl.status(cc)
+    p = plant.GetFrameByName(HAND_FRAME).CalcPoseInWorld(plant.GetMyContextFromRoot(ctx))
+    assert np.linalg.norm(p.translation() - p_WH) < 0.015
+    # The mode output port tells the same.
+    assert ctrl.GetOutputPort("mode").Eval(cc)[0] == Mode.HAND
+
+
+def test_controller_fails_at_once_on_an_unreachable_target():
+    p = np.array([1.5, 0.1, 0.9])  # beyond the table, out of the left arm's reach
+    sim, _, ctrl = _controller_sim(GraspTargets(p, p, p))
+    sim.Initialize()
+    cc = ctrl.GetMyContextFromRoot(sim.get_context())
+    assert ctrl.mode(cc) == Mode.FAILED
+    assert "unreachable target" in ctrl.status(cc)
+    none = GraspTargets.none("no features: too few features fired")
+    sim, _, ctrl = _controller_sim(none)
+    sim.Initialize()
+    cc = ctrl.GetMyContextFromRoot(sim.get_context())
+    assert ctrl.mode(cc) == Mode.FAILED and "no features" in ctrl.status(cc)
+
+
+def test_trial_refuses_a_model_of_another_type_and_a_missing_file(
+    cylinder_model, squeezenet, tmp_path
+):
+    from drake_hiergrasp.trials import TrialConfig, run_trial
+
+    res = run_trial(TrialConfig(object_name="cracker_box"), cylinder_model, squeezenet)
+    assert not res.success and res.reason.startswith("wrong model")
+    res = run_trial(TrialConfig(model_path=str(tmp_path / "none.npz")))
+    assert not res.success and "no model file" in res.reason
+
+
+@pytest.mark.slow
+def test_end_to_end_trial_lifts_the_object(cylinder_records, cylinder_model, squeezenet, tmp_path):
+    """Render, perceive, trace, vote, pre-shape, close and lift: the object must rise 10 cm
+    and stay in the hand (a training object of the small dataset, at a demonstrated pose)."""
+    from drake_hiergrasp.scene.objects import load_object_set
+    from drake_hiergrasp.trials import TrialConfig, placed_object, run_trial
+
+    r = cylinder_records[0]
+    spec = load_object_set("training")[r.object_name]
+    html = tmp_path / "trial.html"
+    cfg = TrialConfig(
+        object_name=r.object_name,
+        object_set="training",
+        pose=placed_object(spec, r.X_WO),
+        html=str(html),
+    )
+    res = run_trial(cfg, cylinder_model, squeezenet)
+    assert res.success, res.reason
+    assert res.lift >= 0.10
+    assert [m for _, m in res.modes] == ["arm", "hand", "close", "lift", "done"]
+    assert html.stat().st_size > 10_000 and "meshcat" in html.read_text()[:5000].lower()
