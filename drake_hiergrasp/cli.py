@@ -30,6 +30,30 @@ USER_ERRORS = (
 )
 
 
+DEFAULT_DATASET = Path("data") / "r2_grasps.h5"
+DEFAULT_SMALL_DATASET = Path("data") / "r2_grasps_small.h5"
+
+
+def out_option(stem: str):
+    """--out: an output folder, by default a new timestamped one under results/."""
+    return click.option(
+        "--out",
+        type=click.Path(path_type=Path),
+        default=None,
+        help=f"Output folder (default: a new results/{stem}-<time> folder).",
+    )
+
+
+force_option = click.option("--force", is_flag=True, help="Allow writing into a non-empty --out.")
+dataset_option = click.option(
+    "--dataset",
+    "dataset_path",
+    type=click.Path(path_type=Path),
+    default=DEFAULT_DATASET,
+    show_default=True,
+)
+
+
 def _fresh_dir(out: Path | None, stem: str, force: bool) -> Path:
     """``out`` (refusing to reuse a non-empty one without --force), or a new timestamped
     folder under ``results/``, so nothing a user saved is overwritten."""
@@ -71,13 +95,8 @@ def cli(ctx: click.Context, debug: bool) -> None:
     default=None,
     help="YAML text merged on top of the scenario, e.g. '{table: {height_below_camera: 0.65}}'.",
 )
-@click.option(
-    "--out",
-    type=click.Path(path_type=Path),
-    default=None,
-    help="Output folder (default: a new results/render-<time> folder).",
-)
-@click.option("--force", is_flag=True, help="Allow writing into a non-empty --out.")
+@out_option("render")
+@force_option
 @click.option(
     "--meshcat/--no-meshcat",
     default=True,
@@ -104,13 +123,8 @@ def render(
 
 
 @cli.command()
-@click.option(
-    "--out",
-    type=click.Path(path_type=Path),
-    default=None,
-    help="Output folder (default: a new results/demo-<time> folder).",
-)
-@click.option("--force", is_flag=True, help="Allow writing into a non-empty --out.")
+@out_option("demo")
+@force_option
 @click.pass_context
 def demo(ctx: click.Context, out: Path | None, force: bool) -> None:
     """The main job on the built-in default: builds (or reuses) the small dataset, learns a
@@ -123,10 +137,6 @@ def demo(ctx: click.Context, out: Path | None, force: bool) -> None:
     summary = run_demo(out, DEFAULT_SMALL_DATASET, echo=click.echo)
     click.echo((out / "summary.md").read_text())
     click.echo(f"demo finished in {summary['seconds'] / 60:.1f} min; the report is in {out}")
-
-
-DEFAULT_DATASET = Path("data") / "r2_grasps.h5"
-DEFAULT_SMALL_DATASET = Path("data") / "r2_grasps_small.h5"
 
 
 @cli.group()
@@ -171,7 +181,7 @@ def dataset_build(small: bool, out: Path | None, seed: int, force: bool) -> None
     default=None,
     help="Folder for the contact sheets (default: a new results/inspect-<time>).",
 )
-@click.option("--force", is_flag=True, help="Allow writing into a non-empty --out.")
+@force_option
 def dataset_inspect(path: Path, out: Path | None, force: bool) -> None:
     """Counts per split and object, and contact sheets (PNG) of a dataset's images with
     the demonstrated hand (red), thumb (green) and index (blue) points."""
@@ -189,13 +199,7 @@ def dataset_inspect(path: Path, out: Path | None, force: bool) -> None:
 
 
 @cli.command()
-@click.option(
-    "--dataset",
-    "dataset_path",
-    type=click.Path(path_type=Path),
-    default=DEFAULT_DATASET,
-    show_default=True,
-)
+@dataset_option
 @click.option(
     "--type",
     "grasp_type",
@@ -269,13 +273,7 @@ def train(
 
 @cli.command()
 @click.argument("what", type=click.Choice(["cv", "compare"]))
-@click.option(
-    "--dataset",
-    "dataset_path",
-    type=click.Path(path_type=Path),
-    default=DEFAULT_DATASET,
-    show_default=True,
-)
+@dataset_option
 @click.option("--locate-at", default="image", show_default=True)
 @click.option(
     "--out", type=click.Path(path_type=Path), default=Path("experiments/results"), show_default=True
@@ -329,32 +327,41 @@ def evaluate(what: str, dataset_path: Path, locate_at: str, out: Path) -> None:
     default="hier-feat",
     show_default=True,
 )
-@click.option(
-    "--out",
-    type=click.Path(path_type=Path),
-    default=None,
-    help="Output folder (default: a new results/trial-<time> folder).",
-)
-@click.option("--force", is_flag=True, help="Allow writing into a non-empty --out.")
+@out_option("trial")
+@force_option
 @click.option(
     "--meshcat",
     "live",
     is_flag=True,
     help="Also serve live meshcat while the trial runs (localhost).",
 )
-def trial(model_path, object_name, object_set, xy, yaw, method, out, force, live) -> None:
+@click.pass_context
+def trial(ctx, model_path, object_name, object_set, xy, yaw, method, out, force, live) -> None:
     """Simulate one grasp trial: perceive, pre-shape, close, lift; writes trial.json and a
-    meshcat HTML recording you can play back in a browser."""
+    meshcat HTML recording you can play back in a browser. Exit code 0: the object was
+    lifted and held; 1: the grasp failed (the reason is printed)."""
     import json
 
     import torch
 
     from drake_hiergrasp.features.model_io import load_model
+    from drake_hiergrasp.scene.objects import load_object_set
     from drake_hiergrasp.scene.scenario import PlacedObject
     from drake_hiergrasp.trials import TrialConfig, run_trial
 
     torch.set_num_threads(2)
     model = load_model(model_path)
+    specs = load_object_set(object_set)
+    if object_name not in specs:
+        raise ValueError(
+            f"no object '{object_name}' in object set '{object_set}' "
+            f"(it has: {', '.join(sorted(specs))})"
+        )
+    if specs[object_name].grasp_type != model.object_type:
+        raise ValueError(
+            f"{model_path} was trained on {model.object_type}s and '{object_name}' is a "
+            f"{specs[object_name].grasp_type}; use a {specs[object_name].grasp_type} model"
+        )
     out = _fresh_dir(out, "trial", force)
     cfg = TrialConfig(
         object_name=object_name,
@@ -371,6 +378,8 @@ def trial(model_path, object_name, object_set, xy, yaw, method, out, force, live
         f"{method} on {object_name}: {verdict}; lifted {100 * res.lift:.1f} cm, "
         f"realtime factor {res.realtime_factor:.2f}; wrote {out}/trial.json and trial.html"
     )
+    if not res.success:
+        ctx.exit(1)
 
 
 def _points_json(prediction, X_WC) -> dict:
@@ -441,13 +450,8 @@ def _points_json(prediction, X_WC) -> dict:
     help="Fraction of the depth points the table plane must hold (default: the model's, "
     "0.2); lower it for wide views where the table is small.",
 )
-@click.option(
-    "--out",
-    type=click.Path(path_type=Path),
-    default=None,
-    help="Output folder (default: a new results/predict-<time> folder).",
-)
-@click.option("--force", is_flag=True, help="Allow writing into a non-empty --out.")
+@out_option("predict")
+@force_option
 def predict(
     model_path,
     color,
@@ -510,20 +514,9 @@ def predict(
 
 
 @cli.command()
-@click.option(
-    "--dataset",
-    "dataset_path",
-    type=click.Path(path_type=Path),
-    default=DEFAULT_DATASET,
-    show_default=True,
-)
-@click.option(
-    "--out",
-    type=click.Path(path_type=Path),
-    default=None,
-    help="Output folder (default: a new results/figures-<time> folder).",
-)
-@click.option("--force", is_flag=True, help="Allow writing into a non-empty --out.")
+@dataset_option
+@out_option("figures")
+@force_option
 @click.option(
     "--models-dir",
     type=click.Path(path_type=Path),
@@ -544,7 +537,7 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point: runs the CLI, turning user errors into one clear line."""
     debug = "--debug" in (argv if argv is not None else sys.argv[1:])
     try:
-        cli.main(args=argv, prog_name="hiergrasp", standalone_mode=False)
+        rc = cli.main(args=argv, prog_name="hiergrasp", standalone_mode=False)
     except click.exceptions.Abort:
         click.echo("aborted", err=True)
         return 1
@@ -556,7 +549,7 @@ def main(argv: list[str] | None = None) -> int:
             traceback.print_exc()
         click.echo(f"error: {e}", err=True)
         return 2
-    return 0
+    return rc if isinstance(rc, int) else 0
 
 
 if __name__ == "__main__":

@@ -117,11 +117,13 @@ def feature_tree(model: GraspModel, path: Path) -> Path:
         [y3, y4, y5], [f"conv-3 ({roles[0]})", f"conv-4 ({roles[1]})", f"conv-5 ({roles[2]})"]
     )
     ax.set_xticks([])
+    ax.set_ylim(-0.45, 2.35)
     for s in ("top", "right", "bottom"):
         ax.spines[s].set_visible(False)
     ax.set_title(
         f"Hierarchical features of the {model.object_type} model ({model.method}, "
-        f"{model.backbone}): red = hand frame, green = thumb, blue = index, orange = both tips"
+        f"{model.backbone}): red = hand frame, green = thumb, blue = index, orange = both tips",
+        pad=14,
     )
     fig.tight_layout()
     fig.savefig(path, dpi=110)
@@ -156,7 +158,8 @@ def location_maps(tracer: Tracer, feature: tuple[int, int, int], path: Path) -> 
         if s.shape != crop.shape[:2]:
             s = cv2.resize(s, crop.shape[1::-1], interpolation=cv2.INTER_LINEAR)
         ax.imshow(crop)
-        ax.imshow(s / max(s.max(), 1e-12), cmap="inferno", alpha=0.6)
+        s = np.clip(s / max(np.percentile(s, 99.5), 1e-12), 0, 1)
+        ax.imshow(s, cmap="inferno", alpha=0.65)
         ax.set_title(f"{name} filter {f}")
     for ax in axes:
         ax.set_axis_off()

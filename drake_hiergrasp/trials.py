@@ -63,6 +63,23 @@ from drake_hiergrasp.systems import (
 from drake_hiergrasp.visualization import add_meshcat
 
 TRIAL_METHODS = ("hier-feat", "point-cloud")
+"""The methods of the paper's Table III ('oracle' also exists, for diagnosis)."""
+
+
+def demonstration_targets(record, model: GraspModel) -> GraspTargets:
+    """A dataset record's demonstrated hand frame, tips and hand orientation as targets,
+    pre-shaped as the model's posture (an 'oracle' grasp-point generator)."""
+    X_WC = record.frame.X_WC
+    R_WH = X_WC.rotation().matrix() @ np.asarray(record.X_CF[HAND_FRAME])[:3, :3]
+    q = None if model.posture is None else np.asarray(model.posture.q_hand, float)
+    return GraspTargets(
+        X_WC.multiply(record.p_CH),
+        X_WC.multiply(record.p_CT),
+        X_WC.multiply(record.p_CI),
+        R_WH,
+        q,
+        source="oracle",
+    )
 
 
 @dataclass
@@ -89,6 +106,9 @@ class TrialConfig:
     """Write a standalone meshcat HTML recording of the trial here (implies meshcat)."""
     time_step: float | None = None
     """Override of the plant's time step (s); None keeps the scenario's (2 ms)."""
+    oracle_targets: GraspTargets | None = None
+    """For ``method="oracle"``: given targets (e.g. a demonstration's) take the grasp-point
+    generator's place, to measure the controller and physics alone."""
 
 
 @dataclass
@@ -218,6 +238,9 @@ def build_grasp_diagram(
         generator = b.AddSystem(PointCloudGraspGenerator(model, tips))
         generator.set_name("point_cloud_grasp_generator")
         b.Connect(perceiver.GetOutputPort("perception"), generator.get_input_port(0))
+    elif config.method == "oracle" and config.oracle_targets is not None:
+        generator = b.AddSystem(ConstantValueSource(AbstractValue.Make(config.oracle_targets)))
+        generator.set_name("oracle_targets")
     else:
         raise ValueError(f"unknown trial method '{config.method}'; choose from {TRIAL_METHODS}")
 

@@ -63,7 +63,7 @@ def _init(dataset: str, models_dir: str) -> None:
 
 def _run(job: dict) -> dict:
     from drake_hiergrasp.scene.scenario import PlacedObject
-    from drake_hiergrasp.trials import TrialConfig, run_trial
+    from drake_hiergrasp.trials import TrialConfig, demonstration_targets, run_trial
 
     cfg = TrialConfig(
         object_name=job["object"],
@@ -71,11 +71,17 @@ def _run(job: dict) -> dict:
         method=job["method"],
         html=job.get("html", ""),
     )
+    if job["method"] == "oracle":
+        from drake_hiergrasp.dataset.store import GraspDataset
+
+        with GraspDataset.open(job["dataset"]) as ds:
+            record = ds[ds.index_of(job["record"])]
+        cfg.oracle_targets = demonstration_targets(record, _WORKER["models"][job["type"]])
     res = run_trial(cfg, _WORKER["models"][job["type"]], _WORKER["net"])
     return job | {"result": res.as_dict()}
 
 
-def jobs_from_dataset(dataset: str, per_object: int, html_dir: Path) -> list[dict]:
+def jobs_from_dataset(dataset: str, per_object: int, html_dir: Path, methods=None) -> list[dict]:
     import dataclasses
 
     from drake_hiergrasp.dataset.store import GraspDataset
@@ -93,8 +99,9 @@ def jobs_from_dataset(dataset: str, per_object: int, html_dir: Path) -> list[dic
                 continue
             seen[r.object_name] += 1
             pose = dataclasses.asdict(placed_object(specs[r.object_name], r.X_WO))
-            for method in TRIAL_METHODS:
+            for method in methods or TRIAL_METHODS:
                 job = {
+                    "dataset": dataset,
                     "object": r.object_name,
                     "type": specs[r.object_name].grasp_type,
                     "trial": k,
@@ -114,6 +121,12 @@ def main() -> None:
     p.add_argument("--trials-per-object", type=int, default=5)
     p.add_argument("--models-dir", type=Path, default=Path("data/models"))
     p.add_argument("--html-dir", type=Path, default=Path("results/grasp_trials"))
+    p.add_argument(
+        "--oracle",
+        action="store_true",
+        help="diagnosis: the demonstrations' own targets in place of any generator "
+        "(writes grasp_trials_oracle.*)",
+    )
     args = p.parse_args()
     import torch
     from tqdm import tqdm
@@ -128,7 +141,8 @@ def main() -> None:
     for t in ("cylinder", "cuboid"):
         trained_model(args.dataset, t, args.models_dir, net)
     learn_s = time.perf_counter() - t0
-    jobs = jobs_from_dataset(args.dataset, args.trials_per_object, args.html_dir)
+    methods = ("oracle",) if args.oracle else None
+    jobs = jobs_from_dataset(args.dataset, args.trials_per_object, args.html_dir, methods)
     t1 = time.perf_counter()
     results = []
     ctx = mp.get_context("spawn")
@@ -151,7 +165,9 @@ def main() -> None:
         if r["sim_time"] > 1:
             rtf.append(r["realtime_factor"])
     n = args.trials_per_object
-    methods = ("point-cloud", "hier-feat")
+    methods = [
+        m for m in ("point-cloud", "hier-feat", "oracle") if any(j["method"] == m for j in results)
+    ]
     result = {
         "trials": n,
         "objects": {o: dict(v) for o, v in objects.items()},
@@ -175,24 +191,22 @@ def main() -> None:
         "trial_results": results,
     }
     lines = [
-        "| object | type | point cloud | hier-feat |",
-        "|---|---|---|---|",
+        "| object | type | " + " | ".join(methods) + " |",
+        "|---|---|" + "---|" * len(methods),
     ]
     types = {j["object"]: j["type"] for j in results}
     for o in sorted(objects, key=lambda o: (types[o], o)):
-        lines.append(
-            f"| {o} | {types[o]} | {objects[o]['point-cloud']}/{n} | {objects[o]['hier-feat']}/{n} |"
-        )
+        cells = " | ".join(f"{objects[o][m]}/{n}" for m in methods)
+        lines.append(f"| {o} | {types[o]} | {cells} |")
     for t, v in sorted(result["success_rate_by_type"].items()):
-        lines.append(
-            f"| **{t}s** | | **{100 * v['point-cloud']:.0f} %** (paper "
-            f"{100 * PAPER['point-cloud'][t]:.0f} %) | **{100 * v['hier-feat']:.0f} %** "
-            f"(paper {100 * PAPER['hier-feat'][t]:.0f} %) |"
+        cells = " | ".join(
+            f"**{100 * v[m]:.0f} %**"
+            + (f" (paper {100 * PAPER[m][t]:.0f} %)" if m in PAPER else "")
+            for m in methods
         )
+        lines.append(f"| **{t}s** | | {cells} |")
     sr = result["success_rate"]
-    lines.append(
-        f"| **all** | | **{100 * sr['point-cloud']:.0f} %** | **{100 * sr['hier-feat']:.0f} %** |"
-    )
+    lines.append("| **all** | | " + " | ".join(f"**{100 * sr[m]:.0f} %**" for m in methods) + " |")
     md = "\n".join(
         ["# Table III: simulated grasp trials on novel objects", "", *lines, ""]
         + [
@@ -205,7 +219,9 @@ def main() -> None:
             f"(+ {learn_s / 60:.1f} min learning the two models).",
         ]
     )
-    write(args, "grasp_trials", result, md, "python experiments/grasp_trials.py")
+    stem = "grasp_trials_oracle" if args.oracle else "grasp_trials"
+    command = "python experiments/grasp_trials.py" + (" --oracle" if args.oracle else "")
+    write(args, stem, result, md, command)
 
 
 if __name__ == "__main__":

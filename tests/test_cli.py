@@ -25,12 +25,80 @@ def test_bad_scenario_is_one_clear_line(tmp_path, capsys):
 
 
 @pytest.mark.slow
-def test_demo_writes_head_view_overview_and_meshcat_html(tmp_path, capsys):
+def test_demo_writes_the_report(tmp_path, capsys):
+    """The README's main job: models, figures, one trial per type, a summary."""
+    import json
+
     out = tmp_path / "demo"
     assert main(["demo", "--out", str(out)]) == 0
     html = (out / "scene.html").read_text()
     assert "<html" in html.lower() and len(html) > 10000
     assert (out / "overview.png").exists() and (out / "head_color.png").exists()
+    summary = json.loads((out / "summary.json").read_text())
+    for t in ("cylinder", "cuboid"):
+        entry = summary["types"][t]
+        assert entry["features_kept"]["thumb_tip"] > 0
+        assert isinstance(entry["trial"]["success"], bool)
+        assert (out / f"trial_{t}.html").stat().st_size > 10_000
+        assert (out / "models" / f"{t}.npz").exists()
+        assert (out / "figures" / f"feature_tree_{t}.png").exists()
+    assert "| cylinder |" in (out / "summary.md").read_text()
+    assert summary["seconds"] < 600
+
+
+@pytest.mark.slow
+def test_trial_command_writes_json_and_html(small_models, tmp_path, capsys):
+    import json
+
+    out = tmp_path / "trial"
+    args = [
+        "trial",
+        "--model",
+        str(small_models["cylinder"]),
+        "--object",
+        "tumbler",
+        "--xy",
+        "0.55",
+        "0.22",
+        "--out",
+        str(out),
+    ]
+    rc = main(args)
+    res = json.loads((out / "trial.json").read_text())
+    assert rc == (0 if res["success"] else 1)
+    assert res["object_name"] == "tumbler" and res["modes"][0][1] == "arm"
+    assert (out / "trial.html").stat().st_size > 10_000
+    assert "realtime factor" in capsys.readouterr().out
+    # A model of the other type: one clear line, not a crash.
+    args = ["trial", "--model", str(small_models["cuboid"]), "--object", "tumbler"]
+    assert main(args + ["--out", str(tmp_path / "t2")]) == 2
+    err = capsys.readouterr().err
+    assert "trained on cuboids" in err and len(err.strip().splitlines()) == 1
+
+
+@pytest.mark.slow
+def test_figures_command(small_dataset, small_models, tmp_path, capsys):
+    models = small_models["cylinder"].parent
+    out = tmp_path / "fig"
+    assert (
+        main(
+            [
+                "figures",
+                "--dataset",
+                str(small_dataset),
+                "--models-dir",
+                str(models),
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
+    names = {p.name for p in out.iterdir()}
+    for t in ("cylinder", "cuboid"):
+        assert f"feature_tree_{t}.png" in names and f"location_maps_{t}.png" in names
+        assert f"clutter_comparison_{t}.png" in names
+        assert any(n.startswith(f"grasp_points_{t}") for n in names)
 
 
 @pytest.mark.slow

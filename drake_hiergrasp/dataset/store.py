@@ -327,6 +327,13 @@ class GraspDataset:
             keep &= self._meta["split"] == split
         return [int(i) for i in np.nonzero(keep)[0]]
 
+    def index_of(self, record_id: str) -> int:
+        """The index of the record with this id (``DatasetError`` if there is none)."""
+        hits = np.nonzero(self._meta["record_id"] == record_id)[0]
+        if len(hits) == 0:
+            raise DatasetError(f"{self.path}: no record '{record_id}'")
+        return int(hits[0])
+
     def objects(self, split: str | None = None, grasp_type: str | None = None) -> list[str]:
         """Object names (in first-appearance order) of the selected records."""
         names = self._meta["object_name"][self.select(grasp_type=grasp_type, split=split)]
