@@ -44,6 +44,13 @@ def out_option(stem: str):
     )
 
 
+model_option = click.option(
+    "--model",
+    "model_path",
+    type=click.Path(path_type=Path),
+    required=True,
+    help="A trained model (.npz, 'hiergrasp train') of the object's grasp type.",
+)
 force_option = click.option("--force", is_flag=True, help="Allow writing into a non-empty --out.")
 dataset_option = click.option(
     "--dataset",
@@ -297,13 +304,7 @@ def evaluate(what: str, dataset_path: Path, locate_at: str, out: Path) -> None:
 
 
 @cli.command()
-@click.option(
-    "--model",
-    "model_path",
-    type=click.Path(path_type=Path),
-    required=True,
-    help="A model of the object's grasp type ('hiergrasp train').",
-)
+@model_option
 @click.option(
     "--object",
     "object_name",
@@ -404,13 +405,7 @@ def _points_json(prediction, X_WC) -> dict:
 
 
 @cli.command()
-@click.option(
-    "--model",
-    "model_path",
-    type=click.Path(path_type=Path),
-    required=True,
-    help="A trained model (.npz, 'hiergrasp train').",
-)
+@model_option
 @click.option(
     "--color", type=click.Path(path_type=Path), required=True, help="Color image (PNG or JPEG)."
 )

@@ -7,8 +7,8 @@ generator in their place, nothing else changed), the sequenced controller, gravi
 feed-forward, and optionally meshcat. ``run_trial`` simulates it and judges the outcome.
 
 Physics (``Scenario.plant_config``): a discrete MultibodyPlant with the SAP solver (needed by
-the hand's coupler constraints), 2 ms steps, hydroelastic contact with a point-contact
-fallback; fingers and palm compliant at 1e6 Pa, objects 5e6 Pa, the table rigid; object
+the hand's coupler constraints), 5 ms steps in trials (``TrialConfig.time_step``; scenes
+default to 2 ms), hydroelastic contact with a point-contact fallback; fingers and palm compliant at 1e6 Pa, objects 5e6 Pa, the table rigid; object
 masses 0.15-0.40 kg and friction 0.8-0.9 (``models/objects/novel.yaml``), table 0.8;
 phalanges 20 g; PD actuators integrated implicitly by the plant (DESIGN.md, "Measured").
 
@@ -20,6 +20,7 @@ converge, knocked over, object slipped, wrong model.
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import functools
 import time
@@ -104,8 +105,11 @@ class TrialConfig:
     """Live meshcat (targets and features drawn as spheres)."""
     html: str = ""
     """Write a standalone meshcat HTML recording of the trial here (implies meshcat)."""
-    time_step: float | None = None
-    """Override of the plant's time step (s); None keeps the scenario's (2 ms)."""
+    time_step: float | None = 0.005
+    """The plant's time step for trials (s); None keeps the scenario's (2 ms). At 5 ms a
+    trial runs 1.3-1.6x faster than real time on 2 cores, at 2 ms 0.55-0.85x, and the
+    grasps benchmarked held at both (``benchmarks/bench_trial.py``; DESIGN.md measured
+    10/10 holds at 5 ms too)."""
     oracle_targets: GraspTargets | None = None
     """For ``method="oracle"``: given targets (e.g. a demonstration's) take the grasp-point
     generator's place, to measure the controller and physics alone."""
@@ -158,9 +162,8 @@ def trial_scenario(config: TrialConfig) -> Scenario:
     pose = dataclasses.replace(pose, name=config.object_name)
     scenario = dataclasses.replace(base, object_set=config.object_set, objects=[pose])
     if config.time_step is not None:
-        scenario.plant_config = dataclasses.replace(
-            scenario.plant_config, time_step=config.time_step
-        )
+        scenario.plant_config = copy.deepcopy(scenario.plant_config)
+        scenario.plant_config.time_step = config.time_step
     return scenario
 
 

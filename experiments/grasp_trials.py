@@ -208,7 +208,14 @@ def main() -> None:
     sr = result["success_rate"]
     lines.append("| **all** | | " + " | ".join(f"**{100 * sr[m]:.0f} %**" for m in methods) + " |")
     md = "\n".join(
-        ["# Table III: simulated grasp trials on novel objects", "", *lines, ""]
+        [
+            "# Diagnosis: the grasp trials with the demonstrations' own targets"
+            if args.oracle
+            else "# Table III: simulated grasp trials on novel objects",
+            "",
+            *lines,
+            "",
+        ]
         + [
             "Failure reasons: "
             + "; ".join(f"{m}: {dict(v)}" for m, v in result["failure_reasons"].items()),

@@ -164,3 +164,16 @@ def test_train_writes_a_model_and_refuses_to_overwrite(small_dataset, tmp_path, 
         == 2
     )
     assert "alexnet-owt-7be5be79.pth" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_evaluate_cv_on_the_small_dataset(small_dataset, tmp_path, capsys):
+    import json
+
+    out = tmp_path / "eval"
+    assert main(["evaluate", "cv", "--dataset", str(small_dataset), "--out", str(out)]) == 0
+    res = json.loads((out / "cross_validation.json").read_text())
+    assert set(res["per_object"]) == {"maxwell_can", "blue_jar", "redtea_box", "tazo_box"}
+    for t in ("cylinder", "cuboid"):
+        assert 0 < res["average"][t]["thumb_tip"] < 0.2
+    assert "average" in (out / "cross_validation.md").read_text()
