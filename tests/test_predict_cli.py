@@ -2,6 +2,7 @@
 errors a user can act on."""
 
 import json
+import os
 from pathlib import Path
 
 import cv2
@@ -16,6 +17,8 @@ REAL = Path(__file__).resolve().parents[2] / "shared" / "real_rgbd"
 @pytest.fixture(scope="module")
 def real():
     if not REAL.is_dir():
+        # CI always has shared/ beside the clone; only a bare checkout elsewhere lacks it.
+        assert not os.environ.get("CI"), f"{REAL} is missing in CI"
         pytest.skip("shared/real_rgbd is not beside the checkout")
     return REAL
 

@@ -30,6 +30,7 @@ from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import JacobianWrtVariable
 from pydrake.systems.framework import BasicVector, EventStatus, LeafSystem
 
+from drake_hiergrasp.dataset.demonstration import PALM_CENTER_H
 from drake_hiergrasp.robot.r2 import (
     ARM_JOINTS,
     COUPLED_JOINTS,
@@ -173,12 +174,6 @@ class ControllerConfig:
     """Commands stay this far inside the joint limits (rad)."""
 
 
-def plant_world_index():
-    from pydrake.multibody.tree import BodyIndex
-
-    return BodyIndex(0)
-
-
 class _Kinematics:
     """R2's forward kinematics and Jacobians on a private plant context.
 
@@ -231,10 +226,6 @@ class _Kinematics:
         for _, vi, slot in self.followers:
             out[:, slot] += J[:, vi]
         return out
-
-
-PALM_CENTER_H = np.array([0.07, 0.0, -0.01])
-"""The centre of R2's palm surface in the hand frame H (m)."""
 
 
 def approach_direction(targets: GraspTargets) -> np.ndarray:
@@ -378,7 +369,8 @@ class SequencedGraspController(LeafSystem):
         if self._contact_port is None or not self._contact_port.HasValue(context):
             return 0.0
         results = self._contact_port.Eval(context)
-        plant, robot, world = self._plant, self._robot_bodies, plant_world_index()
+        plant, robot = self._plant, self._robot_bodies
+        world = plant.world_body().index()
         total = 0.0
         pairs = []
         for k in range(results.num_hydroelastic_contacts()):
