@@ -210,9 +210,11 @@ class GraspPointGenerator(LeafSystem):
     too few features fired: "no grasp found").
     """
 
-    def __init__(self, model: GraspModel):
+    def __init__(self, model: GraspModel, hand_from_tips: float = 0.0):
+        """``hand_from_tips``: see ``targets_with_posture``."""
         super().__init__()
         self.model = model
+        self.hand_from_tips = hand_from_tips
         self.DeclareAbstractInputPort("features", AbstractValue.Make(LocatedFeatures()))
         self.DeclareAbstractOutputPort(
             "targets", lambda: AbstractValue.Make(GraspTargets.none("")), self._calc
@@ -236,17 +238,28 @@ class GraspPointGenerator(LeafSystem):
                 X.multiply(points["thumb_tip"]),
                 X.multiply(points["index_tip"]),
                 "hier-feat",
+                self.hand_from_tips,
             )
         )
 
 
-def targets_with_posture(model: GraspModel, p_WH, p_WT, p_WI, source: str) -> GraspTargets:
-    """Grasp targets, with the hand orientation and pre-shape of the model's posture."""
+def targets_with_posture(
+    model: GraspModel, p_WH, p_WT, p_WI, source: str, hand_from_tips: float = 0.0
+) -> GraspTargets:
+    """Grasp targets, with the hand orientation and pre-shape of the model's posture.
+
+    ``hand_from_tips`` in [0, 1] blends the hand-frame target (from its own conv-4
+    features) with the hand position that the predicted tips imply through the
+    demonstrations' mean hand placement (``HandPosture.p_GH``): 0 is the paper's hand
+    target, 1 the tips' alone."""
     R_WH = q = None
     if model.posture is not None:
         R_WG = grasp_frame(p_WT, p_WI, np.array([0.0, 0.0, 1.0]))
         R_WH = R_WG @ model.posture.R_GH
         q = np.asarray(model.posture.q_hand, float)
+        if hand_from_tips > 0 and model.posture.p_GH is not None:
+            from_tips = (np.asarray(p_WT) + p_WI) / 2 + R_WG @ model.posture.p_GH
+            p_WH = (1 - hand_from_tips) * np.asarray(p_WH) + hand_from_tips * from_tips
     return GraspTargets(p_WH, p_WT, p_WI, R_WH, q, source=source)
 
 

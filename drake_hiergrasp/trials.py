@@ -39,6 +39,7 @@ from drake_hiergrasp.control.grasp_controller import (
     GraspTargets,
     Mode,
     SequencedGraspController,
+    controller_for,
 )
 from drake_hiergrasp.control.position import add_gravity_compensation
 from drake_hiergrasp.features.learning import GraspModel
@@ -96,7 +97,11 @@ class TrialConfig:
     method: str = "hier-feat"
     """'hier-feat' or 'point-cloud' (the grasp-point generator swapped, nothing else)."""
     scenario: str = "default"
-    controller: ControllerConfig = field(default_factory=ControllerConfig)
+    hand_from_tips: float = 1.0
+    """hier-feat: how much the hand target follows the predicted tips rather than its own
+    features (``drake_hiergrasp.systems.targets_with_posture``)."""
+    controller: ControllerConfig | None = None
+    """None: the object type's default (``controller_for``)."""
     max_time: float = 20.0
     """Simulated seconds before the trial is called off (s)."""
     lift_success: float = 0.10
@@ -230,7 +235,7 @@ def build_grasp_diagram(
     if config.method == "hier-feat":
         locator = b.AddSystem(HierarchicalFeatureLocator(model, backbone))
         locator.set_name("hierarchical_feature_locator")
-        generator = b.AddSystem(GraspPointGenerator(model))
+        generator = b.AddSystem(GraspPointGenerator(model, config.hand_from_tips))
         generator.set_name("grasp_point_generator")
         b.Connect(perceiver.GetOutputPort("perception"), locator.get_input_port(0))
         b.Connect(locator.get_output_port(0), generator.get_input_port(0))
@@ -250,7 +255,11 @@ def build_grasp_diagram(
     q0 = np.array(list(scenario.r2.arm_initial) + list(scenario.r2.hand_initial))
     controller = b.AddSystem(
         SequencedGraspController(
-            plant, scene.r2.model, config.controller, q0, scene.scene_graph.model_inspector()
+            plant,
+            scene.r2.model,
+            config.controller or controller_for(spec.grasp_type),
+            q0,
+            scene.scene_graph.model_inspector(),
         )
     )
     b.Connect(plant.get_contact_results_output_port(), controller.GetInputPort("contact_results"))
@@ -342,6 +351,7 @@ def run_trial(
     reason = ""
     moved_before_close = tilt_before_close = 0.0
     disturbed = ""
+    off_table = False
     while ctx.get_time() < config.max_time:
         sim.AdvanceTo(ctx.get_time() + 0.1)
         m = ctrl.mode(cc)
@@ -357,12 +367,24 @@ def run_trial(
                 disturbed = f"{m.name.lower()} phase (stage {stage}) at {ctx.get_time():.1f} s"
         if m in (Mode.DONE, Mode.FAILED):
             break
+        if X.translation()[2] < g.scene.table_top_z - 0.02 or not np.all(
+            np.isfinite(X.translation())
+        ):
+            # Pushed off the table: stop before the object falls for ever (or, caught on
+            # the table's edge under stiff contact, the simulation diverges).
+            off_table = True
+            break
     sim_time = ctx.get_time()
     X = body.EvalPoseInWorld(pc)
     lift = float(X.translation()[2] - X0.translation()[2])
     held = _touches_hand(g, pc, body)
     mode = ctrl.mode(cc)
-    if mode == Mode.FAILED:
+    if off_table:
+        reason = (
+            f"knocked over: the object was pushed off the table in the {mode.name.lower()} "
+            f"phase at {sim_time:.1f} s"
+        )
+    elif mode == Mode.FAILED:
         reason = ctrl.status(cc)
     elif mode != Mode.DONE:
         reason = f"timed out after {sim_time:.1f} s in the {mode.name.lower()} phase"

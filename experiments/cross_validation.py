@@ -11,6 +11,8 @@ Writes experiments/results/cross_validation.{json,md}.
 
 import sys
 
+import numpy as np
+
 sys.path.insert(0, __file__.rsplit("/", 1)[0])
 from _common import evaluator, parser, write  # noqa: E402
 
@@ -25,14 +27,15 @@ def main() -> None:
     ev = evaluator(args)
     res = ev.cross_validation("hier-feat")
     lines = [
-        "| object | type | thumb tip (cm) | index tip (cm) | hand frame (cm) | no grasp |",
-        "|---|---|---|---|---|---|",
+        "| object | type | thumb tip (cm) | index tip (cm) | hand frame (cm) | no grasp | "
+        "hand from tips (cm) |",
+        "|---|---|---|---|---|---|---|",
     ]
     for name, r in res["per_object"].items():
         lines.append(
             f"| {name} | {r['type']} | {100 * r['thumb_tip']:.2f} | "
             f"{100 * r['index_tip']:.2f} | {100 * r['hand_frame']:.2f} | "
-            f"{r['no_grasp']} of {r['records']} |"
+            f"{r['no_grasp']} of {r['records']} | {100 * r.get('hand_from_tips', np.nan):.2f} |"
         )
     for t in ("cylinder", "cuboid"):
         a, p = res["average"][t], PAPER[t]
@@ -40,11 +43,15 @@ def main() -> None:
             f"| **average {t}s** | | **{100 * a['thumb_tip']:.2f}** "
             f"({100 * p['thumb_tip']:.2f}) | **{100 * a['index_tip']:.2f}** "
             f"({100 * p['index_tip']:.2f}) | **{100 * a['hand_frame']:.2f}** "
-            f"({100 * p['hand_frame']:.2f}) | {a['no_grasp']} |"
+            f"({100 * p['hand_frame']:.2f}) | {a['no_grasp']} | "
+            f"**{100 * a.get('hand_from_tips', np.nan):.2f}** |"
         )
     md = (
         "Leave-one-object-out cross-validation, mean position error; the paper's Table I in "
-        f"parentheses. {res['seconds']:.0f} s on this machine.\n\n" + "\n".join(lines)
+        f"parentheses. {res['seconds']:.0f} s on this machine. The last column is not the "
+        "paper's: the hand placed from the predicted thumb and index tips and the "
+        "demonstrations' mean hand placement (the grasp trials' hand target).\n\n"
+        + "\n".join(lines)
     )
     cmd = "python experiments/cross_validation.py " + " ".join(sys.argv[1:])
     write(args, "cross_validation", res | {"paper": PAPER}, md, cmd.strip())

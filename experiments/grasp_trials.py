@@ -81,6 +81,48 @@ def _run(job: dict) -> dict:
     return job | {"result": res.as_dict()}
 
 
+def run_jobs(jobs: list[dict], workers: int, init_args: tuple) -> list[dict]:
+    """Runs the trials in ``workers`` processes. A trial that kills its process (a
+    simulation that aborts inside Drake) is recorded as failed rather than hanging the pool:
+    the trials caught in a broken pool are run again one process each."""
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+    from concurrent.futures.process import BrokenProcessPool
+
+    from tqdm import tqdm
+
+    ctx = mp.get_context("spawn")
+    results, bar = [], tqdm(total=len(jobs), desc="trials")
+
+    def pool(n):
+        return ProcessPoolExecutor(n, mp_context=ctx, initializer=_init, initargs=init_args)
+
+    broken = []
+    with pool(workers) as ex:
+        futures = {ex.submit(_run, j): j for j in jobs}
+        for f in as_completed(futures):
+            try:
+                results.append(f.result())
+                bar.update()
+            except BrokenProcessPool:
+                broken.append(futures[f])
+    for job in broken:
+        with pool(1) as ex:
+            try:
+                results.append(ex.submit(_run, job).result())
+            except BrokenProcessPool:
+                results.append(job | {"result": _crashed(job)})
+        bar.update()
+    bar.close()
+    return results
+
+
+def _crashed(job: dict) -> dict:
+    from drake_hiergrasp.trials import TrialResult
+
+    reason = "simulation crashed: the trial's process died inside Drake"
+    return TrialResult(job["object"], job["method"], False, reason).as_dict()
+
+
 def jobs_from_dataset(dataset: str, per_object: int, html_dir: Path, methods=None) -> list[dict]:
     import dataclasses
 
@@ -129,7 +171,6 @@ def main() -> None:
     )
     args = p.parse_args()
     import torch
-    from tqdm import tqdm
 
     from drake_hiergrasp.perception.backbones import make_backbone
 
@@ -144,11 +185,7 @@ def main() -> None:
     methods = ("oracle",) if args.oracle else None
     jobs = jobs_from_dataset(args.dataset, args.trials_per_object, args.html_dir, methods)
     t1 = time.perf_counter()
-    results = []
-    ctx = mp.get_context("spawn")
-    with ctx.Pool(args.workers, _init, (args.dataset, str(args.models_dir))) as pool:
-        for out in tqdm(pool.imap_unordered(_run, jobs), total=len(jobs), desc="trials"):
-            results.append(out)
+    results = run_jobs(jobs, args.workers, (args.dataset, str(args.models_dir)))
     trials_s = time.perf_counter() - t1
     results.sort(key=lambda j: (j["type"], j["object"], j["method"], j["trial"]))
 

@@ -108,6 +108,7 @@ def test_alternative_methods_learn_and_predict(learner, records, squeezenet, met
 def test_model_file_round_trip_and_errors(tmp_path, cylinder_model, squeezenet, records):
     path = save_model(cylinder_model, tmp_path / "cyl.npz")
     back = load_model(path, backbone="squeezenet1_1")
+    np.testing.assert_array_equal(back.posture.p_GH, cylinder_model.posture.p_GH)
     frame = records["cylinder"][1].frame
     a, b = predict(cylinder_model, squeezenet, frame), predict(back, squeezenet, frame)
     for e in EFFECTORS:

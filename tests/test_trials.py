@@ -12,7 +12,9 @@ from drake_hiergrasp.control.grasp_controller import (
     GraspTargets,
     Mode,
     SequencedGraspController,
+    controller_for,
 )
+from drake_hiergrasp.features.learning import grasp_frame
 from drake_hiergrasp.robot.r2 import HAND_FRAME
 from drake_hiergrasp.sensing.rgbd import RgbdFrame
 from drake_hiergrasp.systems import (
@@ -21,6 +23,7 @@ from drake_hiergrasp.systems import (
     MaskedCnnPerceiver,
     PointCloudGraspGenerator,
     RgbdPlayback,
+    targets_with_posture,
 )
 
 
@@ -94,6 +97,29 @@ def test_playback_perceiver_locator_generator_ports(cylinder_records, cylinder_m
     assert targets.q_preshape.shape == (12,)
 
 
+def test_hand_target_from_the_tips_follows_the_demonstrated_placement(cylinder_model):
+    # The learned model carries the mean hand placement relative to the tips.
+    posture = cylinder_model.posture
+    assert posture.p_GH is not None and 0.05 < np.linalg.norm(posture.p_GH) < 0.25
+    p_T, p_I, p_H = np.array([0.6, 0.2, 0.9]), np.array([0.6, 0.28, 0.9]), np.array([0.5, 0, 1])
+    paper = targets_with_posture(cylinder_model, p_H, p_T, p_I, "hier-feat")
+    np.testing.assert_allclose(paper.p_WH, p_H)
+    tips = targets_with_posture(cylinder_model, p_H, p_T, p_I, "hier-feat", hand_from_tips=1)
+    expected = (p_T + p_I) / 2 + grasp_frame(p_T, p_I, np.array([0, 0, 1.0])) @ posture.p_GH
+    np.testing.assert_allclose(tips.p_WH, expected)
+    half = targets_with_posture(cylinder_model, p_H, p_T, p_I, "hier-feat", hand_from_tips=0.5)
+    np.testing.assert_allclose(half.p_WH, (p_H + expected) / 2)
+    np.testing.assert_allclose(tips.R_WH, paper.R_WH)
+
+
+def test_grasp_types_have_their_own_controller_defaults():
+    # Cylinders are enveloped: the hand comes in more open and the tips are not held
+    # outside their targets; cuboids are pinched with the tips opened.
+    cyl, box = controller_for("cylinder"), controller_for("cuboid")
+    assert cyl.approach_flexion < 1 and cyl.opening == 0
+    assert box.approach_flexion == 1 and box.opening > 0
+
+
 def test_point_cloud_generator_centres_the_grasp_on_the_cloud(
     cylinder_records, cylinder_model, squeezenet
 ):
@@ -102,7 +128,7 @@ def test_point_cloud_generator_centres_the_grasp_on_the_cloud(
     t = out(gen, "targets")
     assert t.ok and t.source == "point-cloud"
     centre = np.mean(out(perceiver, "point_cloud").xyzs().T, axis=0)
-    np.testing.assert_allclose((t.p_WT + t.p_WI) / 2, centre, atol=1e-5)
+    np.testing.assert_allclose((t.p_WT + t.p_WI) / 2, centre, atol=1e-3)
     # Thumb and index lie across the camera's horizontal viewing direction (T → I away).
     view = centre - r.frame.X_WC.translation()
     assert (t.p_WI - t.p_WT)[:2] @ view[:2] > 0

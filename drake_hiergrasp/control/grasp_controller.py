@@ -135,6 +135,8 @@ class ControllerConfig:
     arm does not sweep the object on its way."""
     approach_angle_deg: float = 8.0
     turn_timeout: float = 1.5
+    waypoint_timeout: float = 2.0
+    """A way point (above, pre-grasp) where the arm stalls this long (s) counts as reached."""
     """... or, if the orientation cannot get there (joint limits), after this long (s)."""
     """The pre-grasp is reached when the hand is also within this angle of its
     preferred orientation (so that it turns before it goes in)."""
@@ -155,6 +157,11 @@ class ControllerConfig:
     (contact may stop them)."""
     close_time: float = 1.0
     """Time to close the hand (s)."""
+    approach_flexion: float = 1.0
+    """During the arm phase the fingers' flexion joints hold this fraction of the
+    pre-shape (1: the whole pre-shape; less: a more open hand that the hand phase then
+    closes onto the pre-shape, the other fingers over ``shape_time``)."""
+    shape_time: float = 0.8
     opening: float = 0.03
     """During the arm phase the thumb and index tips are held this far (m) outside their
     targets along the grasp axis."""
@@ -164,6 +171,9 @@ class ControllerConfig:
     """Closing: every flexion joint is commanded this much (rad) beyond where the hand
     phase left it, so fingers in contact squeeze (kp × close_delta of torque) and the
     others curl round the object."""
+    close_advance: float = 0.0
+    """Closing: the hand also moves this far (m) toward the object, along the approach
+    direction, so that the palm meets it (an enveloping grasp)."""
     lift_height: float = 0.15
     lift_time: float = 1.5
     hold_time: float = 2.0
@@ -172,6 +182,20 @@ class ControllerConfig:
     unreachable for R2's left hand and fail the trial at once."""
     joint_margin: float = 0.02
     """Commands stay this far inside the joint limits (rad)."""
+
+
+def controller_for(grasp_type: str) -> ControllerConfig:
+    """The default controller of a grasp type.
+
+    A cylinder is enveloped: the hand comes in more open (``approach_flexion`` 0.5 of the
+    pre-shape, since the demonstrated fingers wrap past the cylinder's far side and would
+    sweep it) and the hand phase closes it onto the pre-shape. A cuboid is pinched: the
+    hand carries its pre-shape with the thumb and index opened ``opening`` beyond their
+    targets. Measured on the 50 novel-object trials (``experiments/grasp_trials.py``).
+    """
+    if grasp_type == "cylinder":
+        return ControllerConfig(approach_flexion=0.5, opening=0.0)
+    return ControllerConfig()
 
 
 class _Kinematics:
@@ -288,8 +312,9 @@ class SequencedGraspController(LeafSystem):
         self._fingers = np.array([self.kin.names.index(n) for n in HAND_JOINTS[:7]])
         self._open = np.array([OPEN_HAND[n] for n in HAND_JOINTS])
         q0 = np.zeros(19) if q_initial is None else np.asarray(q_initial, float)
-        # Discrete state: [q_d (19), mode, t_mode, phi_prev, stage, q_close_start (12)]
-        self._n = 19 + 4 + 12
+        # Discrete state: [q_d (19), mode, t_mode, phi_prev, stage, q_close_start (12),
+        # p_WH at close start (3)]
+        self._n = 19 + 4 + 12 + 3
         x0 = np.zeros(self._n)
         x0[:19] = q0
         self._x = self.DeclareDiscreteState(x0)
@@ -488,6 +513,12 @@ class SequencedGraspController(LeafSystem):
         self._step_joints(q_d, self._arm, self._limited(self._arm, solve))
         return float(e @ e)
 
+    def _preshape(self, targets: GraspTargets) -> np.ndarray:
+        return self._open if targets.q_preshape is None else np.asarray(targets.q_preshape)
+
+    def _approach_posture(self, targets: GraspTargets) -> np.ndarray:
+        return self.cfg.approach_flexion * self._preshape(targets)
+
     def _preshape_step(self, q_d, targets: GraspTargets) -> None:
         """During the arm phase the thumb and index open ``opening`` beyond their targets
         (along the grasp axis), placed relative to the moving hand as they will be
@@ -529,12 +560,16 @@ class SequencedGraspController(LeafSystem):
         if mode in (Mode.DONE, Mode.FAILED, Mode.WAIT):
             return EventStatus.Succeeded()
         q_d = x[:19]
+        q_before = q_d.copy()
         q = self._measured(context)
+        if not np.all(np.isfinite(q)):
+            self._fail(state, x, "simulation diverged: the measured joint angles are not finite")
+            return EventStatus.Succeeded()
         dt_mode = t - x[20]
         tracking = float(np.max(np.abs(q[self._arm] - q_d[self._arm])))
         if mode == Mode.ARM:
             if x[22] == 0 and dt_mode < cfg.period:  # pre-shape the hand for the approach
-                x[7:19] = self._open if targets.q_preshape is None else targets.q_preshape
+                x[7:19] = self._approach_posture(targets)
             stage = int(x[22])
             phi = self._arm_step(
                 q_d, self._arm_goal(targets, stage), targets.R_WH, full_pose=stage > 0
@@ -548,13 +583,20 @@ class SequencedGraspController(LeafSystem):
                 q_d[self._arm] = q[self._arm]
                 self._enter(x, Mode.HAND, t)
             elif (
-                np.sqrt(phi) < tol
-                and np.sqrt(rate) < cfg.rate_tolerance
+                np.sqrt(rate) < cfg.rate_tolerance
                 and tracking < cfg.tracking_tolerance
                 and (
-                    stage == 2
-                    or self._angle_error < cfg.approach_angle_deg
-                    or dt_mode > cfg.turn_timeout
+                    (
+                        np.sqrt(phi) < tol
+                        and (
+                            stage == 2
+                            or self._angle_error < cfg.approach_angle_deg
+                            or dt_mode > cfg.turn_timeout
+                        )
+                    )
+                    # A way point the arm cannot quite reach (joint limits): go on from
+                    # where it stalled; the target itself must still be reached.
+                    or (stage < 2 and dt_mode > cfg.waypoint_timeout)
                 )
             ):
                 if stage < 2:
@@ -569,6 +611,10 @@ class SequencedGraspController(LeafSystem):
                     "from its target (out of reach, or blocked)",
                 )
         elif mode == Mode.HAND:
+            if cfg.approach_flexion < 1:
+                s = min(1.0, dt_mode / cfg.shape_time)
+                shaped = self._preshape(targets)
+                q_d[14:19] = (1 - s) * self._approach_posture(targets)[7:] + s * shaped[7:]
             phi = self._hand_step(q_d, targets)
             rate = abs(x[21] - phi) / cfg.period if np.isfinite(x[21]) else np.inf
             x[21] = phi
@@ -579,11 +625,16 @@ class SequencedGraspController(LeafSystem):
             ):
                 self._enter(x, Mode.CLOSE, t)
                 x[23:35] = q_d[7:19]
+                self.kin.set(q_d)
+                x[35:38] = self.kin.pose("H").translation()
         elif mode == Mode.CLOSE:
             s = min(1.0, dt_mode / cfg.close_time)
             # Thumb and index press toward each other along the grasp axis (their targets
             # pulled together by ``squeeze``: the object stops them, the PD gains set the
             # grip); the other fingers curl by close_delta.
+            if cfg.close_advance > 0:
+                goal = x[35:38] - s * cfg.close_advance * approach_direction(targets)
+                self._arm_step(q_d, goal, targets.R_WH, full_pose=True)
             squeezed = self._squeezed(targets, s * cfg.squeeze)
             self._hand_step(q_d, squeezed, self._fingers)
             others = np.clip(
@@ -604,5 +655,9 @@ class SequencedGraspController(LeafSystem):
             x[21] = float(np.sum((x[23:26] - self.kin.pose("H").translation()) ** 2))
             if dt_mode >= cfg.lift_time + cfg.hold_time:
                 self._enter(x, Mode.DONE, t)
+        if not np.all(np.isfinite(q_d)):
+            x[:19] = q_before
+            self._fail(state, x, "controller did not converge: its joint command is not finite")
+            return EventStatus.Succeeded()
         x[:19] = q_d
         return EventStatus.Succeeded()

@@ -45,9 +45,13 @@ class GraspRule:
     """Contact height as a fraction of the cuboid's height above the table."""
     cylinder_contact_height: float = 0.55
     """Contact height as a fraction of the cylinder's height above the table."""
-    cylinder_wrap_deg: float = 70.0
+    cylinder_wrap_deg: float = 105.0
     """Thumb and index tips this far round the cylinder from its right side (toward the
-    camera for the thumb, away from it for the index)."""
+    camera for the thumb, away from it for the index). Beyond 90 deg the tips are on the
+    far half and pull the cylinder into the palm: an enveloping grasp. At 70 deg (tips on
+    the palm's half, all contact forces pushing the cylinder out of the hand) the
+    demonstrated grasps held 17 of 25 novel-cylinder trials; at 105 deg, 25 of 25
+    (measured with each demonstration's own hand posture)."""
     cuboid_palm_gap: float = 0.03
     """Palm centre this far outside the cuboid's left face (m)."""
     cuboid_palm_angle_deg: float = 30.0

@@ -19,11 +19,14 @@ from drake_hiergrasp.features.learning import (
     FeatureConfig,
     FeatureLearner,
     LearningError,
+    grasp_frame,
     predict,
 )
 from drake_hiergrasp.perception.backbones import Backbone
 from drake_hiergrasp.perception.masked_cnn import PerceptionConfig
 
+HAND_FROM_TIPS = "hand_from_tips"
+"""Error key of the hand position implied by the predicted tips (not one of the paper's)."""
 TARGET_FIELD = {"hand_frame": "p_CH", "thumb_tip": "p_CT", "index_tip": "p_CI"}
 
 
@@ -67,13 +70,18 @@ class Evaluator:
             except LearningError as e:
                 out.append({"record": r.record_id, "failed": str(e)})
                 continue
-            out.append(
-                {"record": r.record_id}
-                | {
-                    e: float(np.linalg.norm(pred.points_C[e] - getattr(r, TARGET_FIELD[e])))
-                    for e in EFFECTORS
-                }
-            )
+            err = {"record": r.record_id} | {
+                e: float(np.linalg.norm(pred.points_C[e] - getattr(r, TARGET_FIELD[e])))
+                for e in EFFECTORS
+            }
+            if model.posture is not None and model.posture.p_GH is not None:
+                # The hand placed by the predicted tips and the demonstrations' mean hand
+                # placement (what the trials' ``hand_from_tips`` uses).
+                p_T, p_I = pred.points_C["thumb_tip"], pred.points_C["index_tip"]
+                R_CG = grasp_frame(p_T, p_I, learner.tracer(r).p.segmentation.up_C)
+                p_H = (p_T + p_I) / 2 + R_CG @ model.posture.p_GH
+                err[HAND_FROM_TIPS] = float(np.linalg.norm(p_H - r.p_CH))
+            out.append(err)
         return out
 
     def cross_validation(self, method: str = "hier-feat") -> dict:
@@ -94,7 +102,8 @@ class Evaluator:
                 errs = self.errors(model, self.ds.select(object_name=name, split="single"))
                 per_object[name] = _summarise(errs) | {"type": grasp_type}
             rows = [per_object[n] for n in objects]
-            average[grasp_type] = {e: float(np.nanmean([r[e] for r in rows])) for e in EFFECTORS}
+            keys = EFFECTORS + ((HAND_FROM_TIPS,) if all(HAND_FROM_TIPS in r for r in rows) else ())
+            average[grasp_type] = {e: float(np.nanmean([r[e] for r in rows])) for e in keys}
             average[grasp_type]["no_grasp"] = int(sum(r["no_grasp"] for r in rows))
         return {
             "method": method,
@@ -125,7 +134,7 @@ class Evaluator:
 def _summarise(errs: list[dict]) -> dict:
     ok = [e for e in errs if "failed" not in e]
     out = {"records": len(errs), "no_grasp": len(errs) - len(ok)}
-    for e in EFFECTORS:
+    for e in EFFECTORS + ((HAND_FROM_TIPS,) if ok and HAND_FROM_TIPS in ok[0] else ()):
         # Mean over the records that got a grasp; those that did not are counted in
         # "no_grasp" (and reported next to the means).
         out[e] = float(np.mean([x[e] for x in ok])) if ok else float("nan")

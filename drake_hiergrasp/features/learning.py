@@ -110,6 +110,9 @@ class HandPosture:
 
     R_GH: np.ndarray
     q_hand: np.ndarray
+    p_GH: np.ndarray | None = None
+    """Mean position of the hand frame's origin in G, from the midpoint of the tips (m);
+    None in models saved before it existed."""
 
 
 def grasp_frame(p_T: np.ndarray, p_I: np.ndarray, up: np.ndarray) -> np.ndarray:
@@ -135,15 +138,16 @@ def hand_posture(records: Sequence, R_CT: Sequence[np.ndarray]) -> HandPosture |
     """The mean demonstrated hand (None when the records carry no R2 hand pose)."""
     from drake_hiergrasp.robot.r2 import HAND_FRAME, HAND_JOINTS
 
-    R_GH, q = [], []
+    R_GH, q, p_GH = [], [], []
     for r, R in zip(records, R_CT):
         if HAND_FRAME not in r.X_CF or not set(HAND_JOINTS) <= set(r.joint_names):
             return None
         R_CG = grasp_frame(r.p_CT, r.p_CI, R[:, 2])
         R_GH.append(R_CG.T @ np.asarray(r.X_CF[HAND_FRAME])[:3, :3])
+        p_GH.append(R_CG.T @ (np.asarray(r.p_CH) - (np.asarray(r.p_CT) + r.p_CI) / 2))
         by_name = dict(zip(r.joint_names, r.q))
         q.append([by_name[n] for n in HAND_JOINTS])
-    return HandPosture(mean_rotation(R_GH), np.mean(q, axis=0))
+    return HandPosture(mean_rotation(R_GH), np.mean(q, axis=0), np.mean(p_GH, axis=0))
 
 
 @dataclass

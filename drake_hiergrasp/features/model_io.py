@@ -67,6 +67,8 @@ def save_model(model: GraspModel, path: str | Path, overwrite: bool = False) -> 
     if model.posture is not None:
         arrays["posture/R_GH"] = np.asarray(model.posture.R_GH, np.float64)
         arrays["posture/q_hand"] = np.asarray(model.posture.q_hand, np.float64)
+        if model.posture.p_GH is not None:
+            arrays["posture/p_GH"] = np.asarray(model.posture.p_GH, np.float64)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".partial.npz")
     np.savez_compressed(tmp, **arrays)
@@ -114,7 +116,10 @@ def load_model(path: str | Path, backbone: str | None = None) -> GraspModel:
             R_GH, q_hand = arrays["posture/R_GH"], arrays["posture/q_hand"]
             if R_GH.shape != (3, 3) or q_hand.ndim != 1:
                 raise ModelFileError(f"{path}: the hand posture arrays are malformed")
-            posture = HandPosture(R_GH, q_hand)
+            p_GH = arrays.get("posture/p_GH")
+            if p_GH is not None and p_GH.shape != (3,):
+                raise ModelFileError(f"{path}: the hand posture arrays are malformed")
+            posture = HandPosture(R_GH, q_hand, p_GH)
         pc = meta["perception"]
         perception = PerceptionConfig(
             segmentation=SegmentationConfig(**pc["segmentation"]), crop=CropConfig(**pc["crop"])
