@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 from pydrake.math import RigidTransform
 
+from drake_hiergrasp.dataset.demonstration import PALM_CENTER_H
 from drake_hiergrasp.dataset.generate import (
     DatasetConfig,
     DatasetGenerator,
@@ -15,7 +16,7 @@ from drake_hiergrasp.dataset.generate import (
 )
 from drake_hiergrasp.dataset.inspect import inspect, project
 from drake_hiergrasp.dataset.store import DatasetError, DatasetWriter, GraspDataset
-from drake_hiergrasp.robot.r2 import R2Config, add_r2
+from drake_hiergrasp.robot.r2 import HAND_FRAME, R2Config, add_r2
 
 
 def tiny_config(seed=7) -> DatasetConfig:
@@ -87,11 +88,15 @@ def test_demonstrations_follow_the_grasp_rules(records):
             for p in (p_OT, p_OI):
                 assert abs(np.linalg.norm(p[:2]) - h[0]) < 0.005, r.record_id
                 assert abs(p[2]) < h[2]
-            # Enveloping from the right (image right = camera +x): both tips on that half.
+            # Enveloping from the right (image right = camera +x): the palm on that half,
+            # both tips past the equator on the far half, pulling the cylinder in.
             right_W = r.frame.X_WC.rotation().matrix()[:, 0]
             c = r.X_WO.translation()
             for p_C in (r.p_CT, r.p_CI):
-                assert (_world(r, p_C) - c) @ right_W > 0, r.record_id
+                assert (_world(r, p_C) - c) @ right_W < 0, r.record_id
+            X_CH = np.asarray(r.X_CF[HAND_FRAME])
+            palm_C = X_CH[:3, :3] @ PALM_CENTER_H + X_CH[:3, 3]
+            assert (_world(r, palm_C) - c) @ right_W > h[0], r.record_id
         else:
             # Each tip within 5 mm of a face of the box (outside by at most 5 mm, inside
             # by at most 2 mm), thumb and index on opposite faces.
