@@ -135,11 +135,11 @@ class ControllerConfig:
     arm does not sweep the object on its way."""
     approach_angle_deg: float = 8.0
     turn_timeout: float = 1.5
-    waypoint_timeout: float = 2.0
-    """A way point (above, pre-grasp) where the arm stalls this long (s) counts as reached."""
     """... or, if the orientation cannot get there (joint limits), after this long (s)."""
     """The pre-grasp is reached when the hand is also within this angle of its
     preferred orientation (so that it turns before it goes in)."""
+    waypoint_timeout: float = 2.0
+    """A way point (above, pre-grasp) where the arm stalls this long (s) counts as reached."""
     arm_tolerance: float = 0.008
     """Arm phase converged: |p_WH − target| below this (m) ..."""
     approach_tolerance: float = 0.015
@@ -171,9 +171,6 @@ class ControllerConfig:
     """Closing: every flexion joint is commanded this much (rad) beyond where the hand
     phase left it, so fingers in contact squeeze (kp × close_delta of torque) and the
     others curl round the object."""
-    close_advance: float = 0.0
-    """Closing: the hand also moves this far (m) toward the object, along the approach
-    direction, so that the palm meets it (an enveloping grasp)."""
     lift_height: float = 0.15
     lift_time: float = 1.5
     hold_time: float = 2.0
@@ -312,9 +309,8 @@ class SequencedGraspController(LeafSystem):
         self._fingers = np.array([self.kin.names.index(n) for n in HAND_JOINTS[:7]])
         self._open = np.array([OPEN_HAND[n] for n in HAND_JOINTS])
         q0 = np.zeros(19) if q_initial is None else np.asarray(q_initial, float)
-        # Discrete state: [q_d (19), mode, t_mode, phi_prev, stage, q_close_start (12),
-        # p_WH at close start (3)]
-        self._n = 19 + 4 + 12 + 3
+        # Discrete state: [q_d (19), mode, t_mode, phi_prev, stage, q_close_start (12)]
+        self._n = 19 + 4 + 12
         x0 = np.zeros(self._n)
         x0[:19] = q0
         self._x = self.DeclareDiscreteState(x0)
@@ -625,16 +621,11 @@ class SequencedGraspController(LeafSystem):
             ):
                 self._enter(x, Mode.CLOSE, t)
                 x[23:35] = q_d[7:19]
-                self.kin.set(q_d)
-                x[35:38] = self.kin.pose("H").translation()
         elif mode == Mode.CLOSE:
             s = min(1.0, dt_mode / cfg.close_time)
             # Thumb and index press toward each other along the grasp axis (their targets
             # pulled together by ``squeeze``: the object stops them, the PD gains set the
             # grip); the other fingers curl by close_delta.
-            if cfg.close_advance > 0:
-                goal = x[35:38] - s * cfg.close_advance * approach_direction(targets)
-                self._arm_step(q_d, goal, targets.R_WH, full_pose=True)
             squeezed = self._squeezed(targets, s * cfg.squeeze)
             self._hand_step(q_d, squeezed, self._fingers)
             others = np.clip(
