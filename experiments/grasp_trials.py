@@ -29,6 +29,28 @@ PAPER = {
     "hier-feat": {"cylinder": 1.0, "cuboid": 0.96},
 }
 _WORKER: dict = {}
+VALIDATION_SEED = 4242
+VALIDATION_POSES = Path("data/novel_validation_poses.h5")
+
+
+def validation_poses(path: Path) -> Path:
+    """Novel-object scenes at poses the controller defaults were not chosen on: the
+    dataset generator's ``novel`` split alone, with another seed (about 30 s to make)."""
+    from drake_hiergrasp.dataset.generate import DatasetConfig, generate
+
+    if not path.exists():
+        print(f"generating the validation poses into {path} ...", flush=True)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        generate(
+            DatasetConfig(
+                seed=VALIDATION_SEED,
+                records_per_object=0,
+                clutter_per_type=0,
+                novel_per_object=3,
+            ),
+            path,
+        )
+    return path
 
 
 def trained_model(dataset: str, grasp_type: str, models_dir: Path, backbone):
@@ -169,6 +191,13 @@ def main() -> None:
         help="diagnosis: the demonstrations' own targets in place of any generator "
         "(writes grasp_trials_oracle.*)",
     )
+    p.add_argument(
+        "--validation",
+        action="store_true",
+        help="a check on other poses: 3 new random poses per novel object (seed "
+        f"{VALIDATION_SEED}, generated into {VALIDATION_POSES} if missing); writes "
+        "grasp_trials_validation.*",
+    )
     args = p.parse_args()
     import torch
 
@@ -183,7 +212,11 @@ def main() -> None:
         trained_model(args.dataset, t, args.models_dir, net)
     learn_s = time.perf_counter() - t0
     methods = ("oracle",) if args.oracle else None
-    jobs = jobs_from_dataset(args.dataset, args.trials_per_object, args.html_dir, methods)
+    poses = args.dataset
+    if args.validation:
+        poses = str(validation_poses(VALIDATION_POSES))
+        args.trials_per_object = 3
+    jobs = jobs_from_dataset(poses, args.trials_per_object, args.html_dir, methods)
     t1 = time.perf_counter()
     results = run_jobs(jobs, args.workers, (args.dataset, str(args.models_dir)))
     trials_s = time.perf_counter() - t1
@@ -248,6 +281,8 @@ def main() -> None:
         [
             "# Diagnosis: the grasp trials with the demonstrations' own targets"
             if args.oracle
+            else "# Check: the grasp trials at other random poses (not used to tune anything)"
+            if args.validation
             else "# Table III: simulated grasp trials on novel objects",
             "",
             *lines,
@@ -263,8 +298,9 @@ def main() -> None:
             f"(+ {learn_s / 60:.1f} min learning the two models).",
         ]
     )
-    stem = "grasp_trials_oracle" if args.oracle else "grasp_trials"
-    command = "python experiments/grasp_trials.py" + (" --oracle" if args.oracle else "")
+    flag = "oracle" if args.oracle else "validation" if args.validation else ""
+    stem = "grasp_trials" + (f"_{flag}" if flag else "")
+    command = "python experiments/grasp_trials.py" + (f" --{flag}" if flag else "")
     write(args, stem, result, md, command)
 
 

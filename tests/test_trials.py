@@ -15,7 +15,7 @@ from drake_hiergrasp.control.grasp_controller import (
     controller_for,
 )
 from drake_hiergrasp.features.learning import grasp_frame
-from drake_hiergrasp.robot.r2 import HAND_FRAME
+from drake_hiergrasp.robot.r2 import HAND_FRAME, HAND_JOINTS
 from drake_hiergrasp.sensing.rgbd import RgbdFrame
 from drake_hiergrasp.systems import (
     GraspPointGenerator,
@@ -113,11 +113,24 @@ def test_hand_target_from_the_tips_follows_the_demonstrated_placement(cylinder_m
 
 
 def test_grasp_types_have_their_own_controller_defaults():
-    # Cylinders are enveloped: the hand comes in more open and the tips are not held
-    # outside their targets; cuboids are pinched with the tips opened.
+    # Cylinders are enveloped: the hand comes in more open; cuboids are pinched with the
+    # tips opened wider and the fingers the pinch does not use curled out of the way.
     cyl, box = controller_for("cylinder"), controller_for("cuboid")
-    assert cyl.approach_flexion < 1 and cyl.opening == 0
-    assert box.approach_flexion == 1 and box.opening > 0
+    assert cyl.approach_flexion < 1 and box.approach_flexion == 1
+    assert box.opening > cyl.opening > 0
+    assert set(box.tucked) == {"left_ring_joint0", "left_little_joint0"} and not cyl.tucked
+    assert all(1.5 < a < 2.9 for a in box.tucked.values())
+
+
+def test_tucked_fingers_override_the_preshape_and_bad_names_fail(r2_plant):
+    plant, r2 = r2_plant
+    model = r2.model
+    cfg = ControllerConfig(tucked={"left_ring_joint0": 1.9})
+    ctrl = SequencedGraspController(plant, model, cfg)
+    q = ctrl._tuck(np.zeros(len(HAND_JOINTS)))
+    assert q[HAND_JOINTS.index("left_ring_joint0")] == 1.9 and np.count_nonzero(q) == 1
+    with pytest.raises(ValueError, match="not hand joints"):
+        SequencedGraspController(plant, model, ControllerConfig(tucked={"left_wrist": 1.0}))
 
 
 def test_point_cloud_generator_centres_the_grasp_on_the_cloud(

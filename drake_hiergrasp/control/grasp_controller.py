@@ -140,6 +140,10 @@ class ControllerConfig:
     preferred orientation (so that it turns before it goes in)."""
     waypoint_timeout: float = 2.0
     """A way point (above, pre-grasp) where the arm stalls this long (s) counts as reached."""
+    stall_tolerance: float = 0.0
+    """The arm also hands over to the hand phase when it has stalled (φ's rate converged)
+    for ``waypoint_timeout`` within this distance (m) of its target (a joint limit stops
+    it short): the hand phase then reaches the tips with the wrist and fingers. 0: off."""
     arm_tolerance: float = 0.008
     """Arm phase converged: |p_WH − target| below this (m) ..."""
     approach_tolerance: float = 0.015
@@ -162,6 +166,9 @@ class ControllerConfig:
     pre-shape (1: the whole pre-shape; less: a more open hand that the hand phase then
     closes onto the pre-shape, the other fingers over ``shape_time``)."""
     shape_time: float = 0.8
+    tucked: dict[str, float] = field(default_factory=dict)
+    """Hand joints held at these angles (rad) from the approach until the hand closes,
+    whatever the pre-shape: fingers the grasp does not use, curled out of the way."""
     opening: float = 0.03
     """During the arm phase the thumb and index tips are held this far (m) outside their
     targets along the grasp axis."""
@@ -186,13 +193,23 @@ def controller_for(grasp_type: str) -> ControllerConfig:
 
     A cylinder is enveloped: the hand comes in more open (``approach_flexion`` 0.5 of the
     pre-shape, since the demonstrated fingers wrap past the cylinder's far side and would
-    sweep it) and the hand phase closes it onto the pre-shape. A cuboid is pinched: the
-    hand carries its pre-shape with the thumb and index opened ``opening`` beyond their
-    targets. Measured on the 50 novel-object trials (``experiments/grasp_trials.py``).
+    sweep it), the thumb and index held ``opening`` 3 cm outside their targets, and the
+    hand phase closes it onto the pre-shape. A cuboid is pinched between thumb and index:
+    the hand carries its pre-shape with the tips opened 5 cm, and the ring and little
+    fingers, which the pinch does not use, are curled out of the way (``tucked``); in the
+    demonstrations' mean pre-shape the ring finger is half curled, a hook that caught the
+    box's far face on the way in. Both hand over to the hand phase when the arm stalls
+    within 3 cm of its target (``stall_tolerance``). Chosen on the 50 novel-object trials
+    of ``experiments/grasp_trials.py`` and checked on 30 trials at other random poses
+    (``experiments/grasp_trials.py --validation``).
     """
     if grasp_type == "cylinder":
-        return ControllerConfig(approach_flexion=0.5, opening=0.0)
-    return ControllerConfig()
+        return ControllerConfig(approach_flexion=0.5, opening=0.03, stall_tolerance=0.03)
+    return ControllerConfig(
+        opening=0.05,
+        stall_tolerance=0.03,
+        tucked={"left_ring_joint0": 1.9, "left_little_joint0": 1.9},
+    )
 
 
 class _Kinematics:
@@ -299,6 +316,12 @@ class SequencedGraspController(LeafSystem):
         move), rather than pushing it."""
         super().__init__()
         self.cfg = config or ControllerConfig()
+        unknown = sorted(set(self.cfg.tucked) - set(HAND_JOINTS))
+        if unknown:
+            raise ValueError(
+                f"ControllerConfig.tucked names {unknown}, which are not hand joints; "
+                f"choose from {list(HAND_JOINTS)}"
+            )
         self.kin = _Kinematics(plant, model)
         self._plant = plant
         self._nq = plant.num_positions()
@@ -513,7 +536,14 @@ class SequencedGraspController(LeafSystem):
         return self._open if targets.q_preshape is None else np.asarray(targets.q_preshape)
 
     def _approach_posture(self, targets: GraspTargets) -> np.ndarray:
-        return self.cfg.approach_flexion * self._preshape(targets)
+        return self._tuck(self.cfg.approach_flexion * self._preshape(targets))
+
+    def _tuck(self, q_hand: np.ndarray) -> np.ndarray:
+        """``q_hand`` (``HAND_JOINTS`` order) with the ``tucked`` joints overridden."""
+        q_hand = np.array(q_hand, float)
+        for name, angle in self.cfg.tucked.items():
+            q_hand[HAND_JOINTS.index(name)] = angle
+        return q_hand
 
     def _preshape_step(self, q_d, targets: GraspTargets) -> None:
         """During the arm phase the thumb and index open ``opening`` beyond their targets
@@ -593,6 +623,7 @@ class SequencedGraspController(LeafSystem):
                     # A way point the arm cannot quite reach (joint limits): go on from
                     # where it stalled; the target itself must still be reached.
                     or (stage < 2 and dt_mode > cfg.waypoint_timeout)
+                    or (dt_mode > cfg.waypoint_timeout and np.sqrt(phi) < cfg.stall_tolerance)
                 )
             ):
                 if stage < 2:
@@ -609,7 +640,7 @@ class SequencedGraspController(LeafSystem):
         elif mode == Mode.HAND:
             if cfg.approach_flexion < 1:
                 s = min(1.0, dt_mode / cfg.shape_time)
-                shaped = self._preshape(targets)
+                shaped = self._tuck(self._preshape(targets))
                 q_d[14:19] = (1 - s) * self._approach_posture(targets)[7:] + s * shaped[7:]
             phi = self._hand_step(q_d, targets)
             rate = abs(x[21] - phi) / cfg.period if np.isfinite(x[21]) else np.inf
