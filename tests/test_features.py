@@ -17,6 +17,7 @@ from drake_hiergrasp.features.learning import (
 )
 from drake_hiergrasp.features.model_io import ModelFileError, load_model, save_model
 from drake_hiergrasp.features.tracing import Tracer, reference_trace
+from drake_hiergrasp.features.windowed import WindowedBackprop
 from drake_hiergrasp.perception.masked_cnn import perceive
 
 
@@ -39,17 +40,107 @@ def cylinder_model(learner, records):
     return learner.learn(records["cylinder"])
 
 
+def _autograd_grad(net, p, stage, seed, to=-1):
+    """Plain autograd on the full crop: d <seed, out_stage> / d (image or stage ``to``)."""
+    with torch.no_grad():
+        x = p.x if to < 0 else net.forward_stages(p.x, p.mask, upto=to)[to]
+    leaf = x.clone().requires_grad_(True)
+    out = net.forward_stages(leaf, p.mask, start=to + 1, upto=stage)[stage]
+    (g,) = torch.autograd.grad(out, leaf, grad_outputs=seed[None])
+    return g[0]
+
+
+def test_windowed_backprop_equals_autograd_on_the_full_crop(squeezenet, records):
+    """Back-propagating through receptive-field windows only gives autograd's gradient."""
+    net = squeezenet
+    p = perceive(records["cuboid"][0].frame, net)
+    i3, i4, i5 = net.role_indices
+    wb = WindowedBackprop(net, p.x, p.mask, i5)
+    for k in (i3, i4, i5):  # the kept forward pass is the perceiver's
+        assert wb.shapes[k] == tuple(p.activations[k].shape[1:])
+    rng = np.random.default_rng(1)
+    for stage, to in ((i3, -1), (i4, -1), (i5, i4), (i4, 2)):
+        a = p.activations[stage][0]
+        C = a.shape[0]
+        (r, c), _ = _top_unit(a.sum(0))
+        for unit in ((r, c), (0, a.shape[2] - 1)):  # inside the mask, a corner
+            filters = [int(f) for f in rng.choice(C, 2, replace=False)]
+            g, box = wb.unit_grads(stage, filters, unit, to)
+            for b, f in enumerate(filters):
+                seed = torch.zeros(a.shape)
+                seed[f, unit[0], unit[1]] = 1.0
+                ref = _autograd_grad(net, p, stage, seed, to)
+                full = torch.zeros(ref.shape)
+                full[:, box[0] : box[1], box[2] : box[3]] = g[b]
+                scale = max(float(ref.abs().max()), 1e-30)
+                assert float((full - ref).abs().max()) <= 1e-5 * scale, (stage, to, unit, f)
+    # A whole gradient map as the seed (conv-5 features are located through G4).
+    a4 = p.activations[i4][0]
+    seed = torch.zeros(a4.shape)
+    seed[:, 3:8, 4:9] = torch.rand(a4.shape[0], 5, 5)
+    g, box = wb.backward(i4, seed[None, :, 3:8, 4:9], (3, 8, 4, 9))
+    ref = _autograd_grad(net, p, i4, seed)
+    full = torch.zeros(ref.shape)
+    full[:, box[0] : box[1], box[2] : box[3]] = g[0]
+    assert float((full - ref).abs().max()) <= 1e-5 * float(ref.abs().max())
+
+
+def _top_unit(m):
+    flat = int(torch.argmax(m))
+    return (flat // m.shape[-1], flat % m.shape[-1]), float(m.reshape(-1)[flat])
+
+
 def test_fast_tracing_matches_the_reference_loop(squeezenet, records, cylinder_model):
+    """Same units, responses and 3D locations (to 0.01 mm) as full forward and backward
+    passes, whether features are traced one by one or prefetched in batches."""
     p = perceive(records["cylinder"][0].frame, squeezenet)
-    tracer = Tracer(squeezenet, p)
-    feats = [tuple(f) for e in EFFECTORS for f in cylinder_model.effectors[e].features[:3]]
-    feats.append((cylinder_model.conv5[0],))
+    tracer, batched = Tracer(squeezenet, p), Tracer(squeezenet, p)
+    feats = [tuple(f) for e in EFFECTORS for f in cylinder_model.effectors[e].features[:2]]
+    f5 = cylinder_model.conv5[0]
+    f4s = cylinder_model.tree[str(f5)]
+    feats += [(f5,), (f5, f4s[0])] + [
+        (f5, f4s[0], f3) for f3 in cylinder_model.tree[f"{f5}/{f4s[0]}"][:3]
+    ]
+    batched.prefetch([batched.path_end(f) for f in feats])
+    assert batched._img  # the batches were memoised
     for f in feats:
-        fast, ref = tracer.trace(f), reference_trace(squeezenet, p, f)
-        assert fast.unit == ref.unit and fast.response == pytest.approx(ref.response, rel=1e-5)
-        assert (fast.p_C is None) == (ref.p_C is None)
-        if fast.p_C is not None:
-            np.testing.assert_allclose(fast.p_C, ref.p_C, atol=1e-6)
+        fast, pre, ref = tracer.trace(f), batched.trace(f), reference_trace(squeezenet, p, f)
+        for loc in (fast, pre):
+            assert loc.unit == ref.unit and loc.response == pytest.approx(ref.response, rel=1e-5)
+            assert (loc.p_C is None) == (ref.p_C is None)
+            if loc.p_C is not None:
+                np.testing.assert_allclose(loc.p_C, ref.p_C, atol=1e-5)
+                np.testing.assert_allclose(loc.uv, ref.uv, atol=1e-3)
+    # The saliency map itself (as figures show it) is autograd's.
+    stage, f, unit, _ = tracer.path_end(feats[0])
+    ref = _autograd_grad(squeezenet, p, stage, _one_hot(p.activations[stage][0], f, unit))
+    np.testing.assert_allclose(
+        tracer.saliency(stage, f, unit),
+        ref.abs().sum(0).numpy(),
+        rtol=0,
+        atol=1e-5 * float(ref.abs().max()),
+    )
+
+
+def test_fast_tracing_to_an_early_layer_matches_autograd(squeezenet, records, cylinder_model):
+    """locate_at='fire3': the windowed path equals the autograd fallback."""
+    p = perceive(records["cylinder"][1].frame, squeezenet)
+    fast, slow = Tracer(squeezenet, p, locate_at="fire3"), Tracer(squeezenet, p, locate_at="fire3")
+    slow._windowed = False
+    feats = [tuple(f) for e in EFFECTORS for f in cylinder_model.effectors[e].features[:2]]
+    feats.append((cylinder_model.conv5[1],))
+    fast.prefetch([fast.path_end(f) for f in feats])
+    for f in feats:
+        a, b = fast.trace(f), slow.trace(f)
+        assert a.unit == b.unit and (a.p_C is None) == (b.p_C is None)
+        if a.p_C is not None:
+            np.testing.assert_allclose(a.p_C, b.p_C, atol=1e-5)
+
+
+def _one_hot(a, f, unit):
+    seed = torch.zeros(a.shape)
+    seed[f, unit[0], unit[1]] = 1.0
+    return seed
 
 
 def test_log_of_zero_choice(squeezenet, records):

@@ -322,6 +322,8 @@ class FeatureLearner:
 
         # Locate every candidate feature in every demonstration.
         all_feats = sorted(set(conv4_feats) | set(conv3_feats))
+        for t in tracers:
+            t.prefetch([self._end(t, f) for f in all_feats])
         positions = {f: [self._locate(t, f) for t in tracers] for f in all_feats}
         targets = {
             "hand_frame": [r.p_CH for r in records],
@@ -358,6 +360,13 @@ class FeatureLearner:
             stage = {-5: 2, -4: 1, -3: 0}[f[0]]
             return t.trace_filter(self.net.role_indices[stage], f[1])
         return t.trace(f)
+
+    def _end(self, t: Tracer, f: tuple) -> tuple:
+        """Where ``_locate`` will back-propagate from (for ``Tracer.prefetch``)."""
+        if f[0] < 0:
+            stage = {-5: 2, -4: 1, -3: 0}[f[0]]
+            return t.filter_end(self.net.role_indices[stage], f[1])
+        return t.path_end(f)
 
     def _select(self, method, stats, conv5) -> dict[str, EffectorModel]:
         n = self.config.n if method != "conv5-max" else self.config.n5
@@ -409,6 +418,9 @@ def locate_votes(model: GraspModel, backbone: Backbone, tracer: Tracer) -> dict[
     check_backbone(model, backbone)
     R_CT = table_rotation(tracer.p)
     learner = FeatureLearner(backbone, model.config)
+    tracer.prefetch(
+        [learner._end(tracer, tuple(f)) for em in model.effectors.values() for f in em.features]
+    )
     votes = {}
     for e, em in model.effectors.items():
         found = []

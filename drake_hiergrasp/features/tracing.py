@@ -5,11 +5,13 @@ conv-4; the max gradient unit of a conv-4 filter alone to conv-3; and a feature'
 alone to the image, whose gradient map locates the feature: the gradient-weighted mean of
 the 3D points seen by the crop's pixels.
 
-``Tracer`` is the fast path: the conv-5 → conv-4 → conv-3 steps run on the small sub-network
-between the two layers only (a leaf tensor at the lower layer), one forward pass up to conv-4
-is kept and re-used by every image back-propagation, and results are memoised per unit.
-``reference_trace`` is the plain implementation (a full forward and backward per step) kept
-to test the fast path against.
+``Tracer`` is the fast path: one forward pass is kept (its intermediate maps) and re-used by
+every back-propagation, each unit is back-propagated through only the window of each layer
+that its receptive field and the object mask cover (``drake_hiergrasp.features.windowed``,
+exact: the gradient is zero elsewhere), and results are memoised per unit. Backbones that
+``windowed`` does not know fall back to autograd on the sub-network between the two layers
+and on one kept forward graph. ``reference_trace`` is the plain implementation (a full
+forward and backward per step) kept to test the fast path against.
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from drake_hiergrasp.features import windowed
 from drake_hiergrasp.perception.backbones import Backbone
 from drake_hiergrasp.perception.masked_cnn import Perception
 
@@ -68,14 +71,30 @@ class Tracer:
         self._g3: dict = {}
         self._img: dict = {}
         self._graph = None
+        self._windowed = windowed.supports(backbone)
+        self._wb: windowed.WindowedBackprop | None = None
+        self._grid = None
 
     # -- layer-to-layer gradients ---------------------------------------------------------
     def conv5_max(self, f5: int) -> tuple[Unit, float]:
         """Max unit of conv-5 filter f5 (the map is already masked)."""
         return _argmax2d(self.a[self.i5][0, f5])
 
+    def _engine(self) -> windowed.WindowedBackprop:
+        """The kept forward pass for windowed back-propagation (built on first use)."""
+        if self._wb is None:
+            self._wb = windowed.WindowedBackprop(self.net, self.p.x, self.p.mask, self.i5)
+        return self._wb
+
     def _local_grad(self, lower: int, upper: int, f: int, unit: Unit) -> torch.Tensor:
         """d a_upper[f, unit] / d a_lower, computed on the stages between them only."""
+        if self._windowed:
+            g, box = self._engine().unit_grads(upper, [f], unit, to=lower)
+            full = torch.zeros(self.a[lower].shape[1:])
+            full[:, box[0] : box[1], box[2] : box[3]] = g[0]
+            if self.gate:  # dead or masked units carry no signal (DESIGN.md pitfall)
+                full = full * (self.a[lower][0] > 0)
+            return full
         leaf = self.a[lower].detach().clone().requires_grad_(True)
         out = self.net.forward_stages(leaf, self.p.mask, start=lower + 1, upto=upper)[upper]
         (g,) = torch.autograd.grad(out[0, f, unit[0], unit[1]], leaf)
@@ -127,9 +146,58 @@ class Tracer:
 
     def saliency(self, stage: int, f: int, unit: Unit) -> np.ndarray:
         """|d a_stage[f, unit] / d (image or location layer)| summed over channels."""
+        s, box = self._saliency_window(stage, f, unit)
+        if box is None:
+            return s
+        full = np.zeros(self._location_shape(), dtype=np.float32)
+        full[box[0] : box[1], box[2] : box[3]] = s
+        return full
+
+    def _location_shape(self) -> tuple[int, int]:
+        if self.locate_stage < 0:
+            return tuple(self.p.x.shape[-2:])
+        return tuple(self._engine().shapes[self.locate_stage][1:])
+
+    def _saliency_window(self, stage: int, f: int, unit: Unit, g_seed=None):
+        """The saliency map on a window: (map, box), or (full map, None) from autograd.
+        ``g_seed``: (gradient window, box) at ``stage`` instead of a single unit."""
+        if self._windowed:
+            wb = self._engine()
+            if g_seed is None:
+                g, box = wb.unit_grads(stage, [f], unit, to=self.locate_stage)
+            else:
+                g, box = wb.backward(stage, g_seed[0][None], g_seed[1], to=self.locate_stage)
+            return g[0].abs().sum(0).numpy(), box
         leaf, outs = self._forward_graph()
-        (g,) = torch.autograd.grad(outs[stage][0, f, unit[0], unit[1]], leaf, retain_graph=True)
-        return g[0].abs().sum(0).numpy()
+        if g_seed is None:
+            out, grad_out = outs[stage][0, f, unit[0], unit[1]], None
+        else:
+            out = outs[stage][0]
+            grad_out = torch.zeros(out.shape)
+            (r0, r1, c0, c1) = g_seed[1]
+            grad_out[:, r0:r1, c0:c1] = g_seed[0]
+        (g,) = torch.autograd.grad(out, leaf, grad_outputs=grad_out, retain_graph=True)
+        return g[0].abs().sum(0).numpy(), None
+
+    def _locate_window(self, s: np.ndarray, box, response: float, unit: Unit) -> Located:
+        """``locate_from_saliency`` on a window of the map (the map is zero outside it)."""
+        if box is None:
+            return locate_from_saliency(s, self.p, response, unit, self._geometry())
+        if self._grid is None:
+            self._grid = _location_grid(self.p, self._location_shape(), self._geometry())
+        pts, valid, cols, rows = self._grid
+        r0, r1, c0, c1 = box
+        if r1 <= r0 or c1 <= c0:
+            return Located(response, unit, None)
+        wts = s.astype(np.float64) * valid[r0:r1, c0:c1]
+        total = wts.sum()
+        if total <= 0:
+            return Located(response, unit, None)
+        p_C = np.tensordot(wts, pts[r0:r1, c0:c1], 2) / total
+        uv_crop = np.array(
+            [(cols[c0:c1] * wts.sum(0)).sum() / total, (rows[r0:r1] * wts.sum(1)).sum() / total]
+        )
+        return Located(response, unit, p_C, self.p.crop_to_frame(uv_crop))
 
     def _geometry(self):
         return None if self.locate_stage < 0 else self.net.geometry[self.locate_stage]
@@ -138,9 +206,8 @@ class Tracer:
         """The feature's 3D position from its gradient map (memoised per unit)."""
         key = (stage, f, unit)
         if key not in self._img:
-            loc = locate_from_saliency(
-                self.saliency(stage, f, unit), self.p, response, unit, self._geometry()
-            )
+            s, box = self._saliency_window(stage, f, unit)
+            loc = self._locate_window(s, box, response, unit)
             self._img[key] = (loc.p_C, loc.uv)
         p_C, uv = self._img[key]
         return Located(response, unit, p_C, uv)
@@ -150,12 +217,15 @@ class Tracer:
         is then taken down to the location layer in one more back-propagation."""
         key = ("conv5", f5, unit)
         if key not in self._img:
-            leaf, outs = self._forward_graph()
             g4 = self._local_grad(self.i4, self.i5, f5, unit)
-            (g,) = torch.autograd.grad(outs[self.i4][0], leaf, grad_outputs=g4, retain_graph=True)
-            loc = locate_from_saliency(
-                g[0].abs().sum(0).numpy(), self.p, value, unit, self._geometry()
-            )
+            nz = torch.nonzero(g4.abs().sum(0))
+            if nz.numel() == 0:
+                loc = Located(value, unit, None)
+            else:
+                (r0, c0), (r1, c1) = nz.min(0).values.tolist(), (nz.max(0).values + 1).tolist()
+                seed = (g4[:, r0:r1, c0:c1], (r0, r1, c0, c1))
+                s, box = self._saliency_window(self.i4, None, None, g_seed=seed)
+                loc = self._locate_window(s, box, value, unit)
             self._img[key] = (loc.p_C, loc.uv)
         p_C, uv = self._img[key]
         return Located(value, unit, p_C, uv)
@@ -163,38 +233,73 @@ class Tracer:
     def release(self) -> None:
         """Drops the kept forward pass (memory); results stay memoised."""
         self._graph = None
+        self._wb = None
 
     # -- whole features -------------------------------------------------------------------
-    def trace(self, feature: tuple[int, ...], locate: bool = True) -> Located:
-        """Traces a hierarchical feature (f5,), (f5, f4) or (f5, f4, f3)."""
+    def path_end(self, feature: tuple[int, ...]) -> tuple[int, int, Unit, float]:
+        """Where a hierarchical feature's single path ends: (stage, filter, unit, response);
+        the response is 0 where the path dies (no positive response)."""
         f5 = feature[0]
         unit, value = self.conv5_max(f5)
-        stage = self.i5
         if value <= 0:
-            return Located(0.0, unit, None)
-        f = f5
+            return self.i5, f5, unit, 0.0
+        stage, f = self.i5, f5
         if len(feature) >= 2:
             unit, value = self.conv4_max(f5, feature[1])
             stage, f = self.i4, feature[1]
         if len(feature) == 3:
             unit, value = self.conv3_max(f5, feature[1], feature[2])
             stage, f = self.i3, feature[2]
+        return stage, f, unit, max(value, 0.0)
+
+    def filter_end(self, stage: int, f: int) -> tuple[int, int, Unit, float]:
+        """An individual filter's max activation unit: (stage, filter, unit, response)."""
+        unit, value = _argmax2d(self.a[stage][0, f])
+        return stage, f, unit, max(value, 0.0)
+
+    def _locate_end(self, end: tuple[int, int, Unit, float]) -> Located:
+        stage, f, unit, value = end
         if value <= 0:
             return Located(0.0, unit, None)
-        if not locate:
-            return Located(value, unit, None)
         if stage == self.i5:  # conv-5 alone: back-propagate its max unit
             return self.locate_conv5(f, unit, value)
         return self.locate(stage, f, unit, value)
 
+    def trace(self, feature: tuple[int, ...], locate: bool = True) -> Located:
+        """Traces a hierarchical feature (f5,), (f5, f4) or (f5, f4, f3)."""
+        end = self.path_end(feature)
+        if not locate:
+            return Located(end[3], end[2], None)
+        return self._locate_end(end)
+
     def trace_filter(self, stage: int, f: int, locate: bool = True) -> Located:
         """An individual filter (no parent): its own max activation unit (baselines)."""
-        unit, value = _argmax2d(self.a[stage][0, f])
-        if value <= 0 or not locate:
-            return Located(max(value, 0.0), unit, None)
-        if stage == self.i5:
-            return self.locate_conv5(f, unit, value)
-        return self.locate(stage, f, unit, value)
+        end = self.filter_end(stage, f)
+        if not locate:
+            return Located(end[3], end[2], None)
+        return self._locate_end(end)
+
+    def prefetch(self, ends: list[tuple[int, int, Unit, float]], batch: int = 16) -> None:
+        """Locates many path ends (``path_end`` / ``filter_end``) at once: those that end
+        on the same unit of the same stage are back-propagated together, as one batch
+        through the same windows. Results are memoised, as ``locate`` would."""
+        if not self._windowed:
+            return
+        groups: dict = {}
+        for stage, f, unit, value in ends:
+            key = (stage, f, unit)
+            if value > 0 and stage != self.i5 and key not in self._img:
+                groups.setdefault((stage, unit), {})[f] = None
+        wb = self._engine()
+        for (stage, unit), filters in groups.items():
+            filters = list(filters)
+            for i in range(0, len(filters), batch):
+                chunk = filters[i : i + batch]
+                g, box = wb.unit_grads(stage, chunk, unit, to=self.locate_stage)
+                sal = g.abs().sum(1).numpy()
+                for f, s in zip(chunk, sal):
+                    loc = self._locate_window(s, box, 1.0, unit)
+                    self._img[(stage, f, unit)] = (loc.p_C, loc.uv)
 
 
 def locate_from_saliency(
@@ -225,6 +330,23 @@ def locate_from_saliency(
     p_C = (np.nan_to_num(pts) * wts[..., None]).reshape(-1, 3).sum(0) / total
     uv_crop = np.array([(cols * wts).sum() / total, (rows * wts).sum() / total])
     return Located(response, unit, p_C, p.crop_to_frame(uv_crop))
+
+
+def _location_grid(p: Perception, shape: tuple[int, int], geometry=None):
+    """Per location-map entry: its 3D point (zeros where invalid), whether it is valid
+    (a finite point inside the mask), and the crop pixel column / row it stands for."""
+    h, w = shape
+    if geometry is None:
+        cols, rows = np.arange(w, dtype=float), np.arange(h, dtype=float)
+    else:
+        cols = geometry.offset + geometry.stride * np.arange(w, dtype=float)
+        rows = geometry.offset + geometry.stride * np.arange(h, dtype=float)
+    S = p.points_C.shape[0]
+    ri = np.clip(np.round(rows).astype(int), 0, S - 1)
+    ci = np.clip(np.round(cols).astype(int), 0, S - 1)
+    pts = p.points_C[ri][:, ci]
+    valid = np.isfinite(pts[..., 2]) & (p.mask.numpy()[ri][:, ci] > 0)
+    return np.nan_to_num(pts).astype(np.float64), valid, cols, rows
 
 
 def reference_trace(
