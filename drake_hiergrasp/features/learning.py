@@ -25,12 +25,14 @@ individual filters per layer), ``conv5-filter`` (individual conv-5 filters only)
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 import torch
 
+from drake_hiergrasp.features import parallel
 from drake_hiergrasp.features.tracing import Located, Tracer
 from drake_hiergrasp.perception.backbones import Backbone
 from drake_hiergrasp.perception.masked_cnn import Perception, PerceptionConfig, perceive
@@ -209,8 +211,10 @@ def _top(scores: torch.Tensor, k: int, exclude: Sequence[int] = ()) -> list[int]
 class FeatureLearner:
     """Learns a ``GraspModel`` from demonstrations (records of one grasp type).
 
-    ``perceive_record`` maps a record to its ``Perception``; pass a memoising one to share
-    forward passes (and, through ``tracers``, gradients) between cross-validation folds.
+    ``tracers`` memoises each record's forward pass and traced paths by record id; pass
+    the same dict to share them between cross-validation folds. ``workers``: processes for
+    the per-record work (perceiving, locating features; ``parallel.default_workers()``
+    when None, 1 for none); results are the same either way.
     """
 
     def __init__(
@@ -219,11 +223,13 @@ class FeatureLearner:
         config: FeatureConfig | None = None,
         perception_config: PerceptionConfig | None = None,
         tracers: dict | None = None,
+        workers: int | None = None,
     ):
         self.net = backbone
         self.config = config or FeatureConfig()
         self.perception_config = perception_config or PerceptionConfig()
         self.tracers = tracers if tracers is not None else {}
+        self.workers = parallel.default_workers() if workers is None else workers
 
     def tracer(self, record) -> Tracer:
         key = record.record_id
@@ -231,6 +237,38 @@ class FeatureLearner:
             p = perceive(record.frame, self.net, self.perception_config)
             self.tracers[key] = Tracer(self.net, p, locate_at=self.config.locate_at)
         return self.tracers[key]
+
+    def _perceive_all(self, records: list, progress: Callable | None) -> list[Tracer]:
+        """Tracers of all records; the records not memoised are perceived in the workers."""
+        todo = list({r.record_id: r for r in records if r.record_id not in self.tracers}.values())
+
+        def work(r):  # in a worker: the frame is not sent back (the parent has it)
+            return dataclasses.replace(
+                perceive(r.frame, self.net, self.perception_config), frame=None
+            )
+
+        results = parallel.fork_imap(work, todo, self.workers)
+        for i, p in progress(results) if progress else results:
+            p.frame = todo[i].frame
+            self.tracers[todo[i].record_id] = Tracer(self.net, p, locate_at=self.config.locate_at)
+        return [self.tracer(r) for r in records]
+
+    def _prefetch_all(self, tracers: list[Tracer], feats: list[tuple]) -> None:
+        """Locates ``feats`` in every tracer (memoised), the tracers spread over the workers."""
+        jobs = []
+        for t in dict.fromkeys(tracers):
+            ends = t.pending([self._end(t, f) for f in feats])
+            if ends:
+                jobs.append((t, ends))
+
+        def work(job):
+            t, ends = job
+            new = t.prefetch(ends)  # the new memo entries
+            t.release()  # its kept forward pass is large; the results stay memoised
+            return new
+
+        for i, new in parallel.fork_imap(work, jobs, self.workers):
+            jobs[i][0]._img.update(new)
 
     # -- the tree -----------------------------------------------------------------------
     def consistent_conv5(self, tracers: list[Tracer], k: int) -> list[int]:
@@ -270,7 +308,16 @@ class FeatureLearner:
     def learn(
         self, records: list, method: str = "hier-feat", progress: Callable | None = None
     ) -> GraspModel:
-        """Learns from ``records`` (all of one grasp type)."""
+        """Learns from ``records`` (all of one grasp type).
+
+        Runs with one torch thread per process (the caller's setting is restored after):
+        the work is many small tensor operations, which two threads do no faster, and
+        much slower when the cores are shared with other jobs; records are spread over
+        ``workers`` processes instead (``parallel``)."""
+        with parallel.one_torch_thread():
+            return self._learn(records, method, progress)
+
+    def _learn(self, records: list, method: str, progress: Callable | None) -> GraspModel:
         if method not in METHODS:
             raise LearningError(f"unknown method '{method}'; choose from {METHODS}")
         cfg = self.config
@@ -283,8 +330,7 @@ class FeatureLearner:
             raise LearningError(
                 f"demonstrations mix grasp types {sorted(types)}; learn one model per type"
             )
-        iterator = progress(records) if progress else records
-        tracers = [self.tracer(r) for r in iterator]
+        tracers = self._perceive_all(records, progress)
         R_CT = [table_rotation(t.p) for t in tracers]
         i3, i4, i5 = self.net.role_indices
 
@@ -322,8 +368,7 @@ class FeatureLearner:
 
         # Locate every candidate feature in every demonstration.
         all_feats = sorted(set(conv4_feats) | set(conv3_feats))
-        for t in tracers:
-            t.prefetch([self._end(t, f) for f in all_feats])
+        self._prefetch_all(tracers, all_feats)
         positions = {f: [self._locate(t, f) for t in tracers] for f in all_feats}
         targets = {
             "hand_frame": [r.p_CH for r in records],

@@ -73,6 +73,7 @@ class Tracer:
         self._graph = None
         self._windowed = windowed.supports(backbone)
         self._wb: windowed.WindowedBackprop | None = None
+        self._wb_top: windowed.WindowedBackprop | None = None
         self._grid = None
 
     # -- layer-to-layer gradients ---------------------------------------------------------
@@ -86,10 +87,21 @@ class Tracer:
             self._wb = windowed.WindowedBackprop(self.net, self.p.x, self.p.mask, self.i5)
         return self._wb
 
+    def _top_engine(self) -> windowed.WindowedBackprop:
+        """The kept forward pass above conv-3 only (enough for layer-to-layer gradients;
+        re-run from the perceiver's conv-3 activations, which is cheap)."""
+        if self._wb is not None:
+            return self._wb
+        if self._wb_top is None:
+            self._wb_top = windowed.WindowedBackprop(
+                self.net, self.a[self.i3], self.p.mask, self.i5, start=self.i3 + 1
+            )
+        return self._wb_top
+
     def _local_grad(self, lower: int, upper: int, f: int, unit: Unit) -> torch.Tensor:
         """d a_upper[f, unit] / d a_lower, computed on the stages between them only."""
         if self._windowed:
-            g, box = self._engine().unit_grads(upper, [f], unit, to=lower)
+            g, box = self._top_engine().unit_grads(upper, [f], unit, to=lower)
             full = torch.zeros(self.a[lower].shape[1:])
             full[:, box[0] : box[1], box[2] : box[3]] = g[0]
             if self.gate:  # dead or masked units carry no signal (DESIGN.md pitfall)
@@ -233,7 +245,7 @@ class Tracer:
     def release(self) -> None:
         """Drops the kept forward pass (memory); results stay memoised."""
         self._graph = None
-        self._wb = None
+        self._wb = self._wb_top = None
 
     # -- whole features -------------------------------------------------------------------
     def path_end(self, feature: tuple[int, ...]) -> tuple[int, int, Unit, float]:
@@ -279,27 +291,40 @@ class Tracer:
             return Located(end[3], end[2], None)
         return self._locate_end(end)
 
-    def prefetch(self, ends: list[tuple[int, int, Unit, float]], batch: int = 16) -> None:
+    def pending(self, ends: list[tuple[int, int, Unit, float]]) -> list:
+        """The path ends (``path_end`` / ``filter_end``) whose locations are not memoised."""
+        out = {}
+        for end in ends:
+            stage, f, unit, value = end
+            key = ("conv5", f, unit) if stage == self.i5 else (stage, f, unit)
+            if value > 0 and key not in self._img:
+                out[key] = end
+        return list(out.values())
+
+    def prefetch(self, ends: list[tuple[int, int, Unit, float]], batch: int = 16) -> dict:
         """Locates many path ends (``path_end`` / ``filter_end``) at once: those that end
         on the same unit of the same stage are back-propagated together, as one batch
-        through the same windows. Results are memoised, as ``locate`` would."""
-        if not self._windowed:
-            return
+        through the same windows. Results are memoised, as ``locate`` would; returns the
+        new memo entries."""
+        todo = self.pending(ends)
+        new = {}
         groups: dict = {}
-        for stage, f, unit, value in ends:
-            key = (stage, f, unit)
-            if value > 0 and stage != self.i5 and key not in self._img:
-                groups.setdefault((stage, unit), {})[f] = None
-        wb = self._engine()
+        for stage, f, unit, value in todo:
+            if stage == self.i5 or not self._windowed:
+                self._locate_end((stage, f, unit, value))
+                key = ("conv5", f, unit) if stage == self.i5 else (stage, f, unit)
+                new[key] = self._img[key]
+            else:
+                groups.setdefault((stage, unit), []).append(f)
         for (stage, unit), filters in groups.items():
-            filters = list(filters)
             for i in range(0, len(filters), batch):
                 chunk = filters[i : i + batch]
-                g, box = wb.unit_grads(stage, chunk, unit, to=self.locate_stage)
+                g, box = self._engine().unit_grads(stage, chunk, unit, to=self.locate_stage)
                 sal = g.abs().sum(1).numpy()
                 for f, s in zip(chunk, sal):
                     loc = self._locate_window(s, box, 1.0, unit)
-                    self._img[(stage, f, unit)] = (loc.p_C, loc.uv)
+                    self._img[(stage, f, unit)] = new[(stage, f, unit)] = (loc.p_C, loc.uv)
+        return new
 
 
 def locate_from_saliency(

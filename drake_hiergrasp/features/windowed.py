@@ -89,18 +89,31 @@ class WindowedBackprop:
     """Exact windowed gradients of single units of one masked forward pass (see module).
 
     Gradients carry a leading batch dimension: B seeds on the same window go back together.
+    With ``start`` > 0, ``x`` is the (masked) output of stage ``start`` - 1 and only the
+    stages from ``start`` on are kept: gradients then go down to stage ``start`` - 1 at
+    the lowest (layer-to-layer gradients need no more).
     """
 
-    def __init__(self, backbone: Backbone, x: torch.Tensor, mask: torch.Tensor, upto: int):
+    def __init__(
+        self,
+        backbone: Backbone,
+        x: torch.Tensor,
+        mask: torch.Tensor,
+        upto: int,
+        start: int = 0,
+    ):
         if not supports(backbone):
             raise ValueError(f"windowed back-propagation does not support {backbone.name}")
         self.shape = tuple(x.shape[-2:])
-        self.stages: list[_Stage] = []
-        self.shapes: list[tuple[int, int, int]] = []
+        self.start = start
+        self.stages: list[_Stage | None] = [None] * start
+        self.shapes: list[tuple[int, int, int]] = [None] * (start - 1) + (
+            [tuple(x.shape[1:])] if start > 0 else []
+        )
         """(C, h, w) of each stage's output."""
         with torch.no_grad():
             h = x
-            for k in range(upto + 1):
+            for k in range(start, upto + 1):
                 st = backbone.stages[k]
                 if k == 0:
                     conv = st[0]
@@ -153,6 +166,13 @@ class WindowedBackprop:
         that stage's gate, as autograd gives it for a leaf there). Returns the gradient
         windows and their box (pixels, or units of stage ``to``); outside it the gradient
         is zero."""
+        if to < self.start - 1:
+            raise ValueError(f"this forward pass was kept from stage {self.start} only")
+        # ``full``: the window uncut by the maps' edges and masks. Its size depends only on
+        # the seed's window and the stages passed, and the 3x3 convolutions run on it
+        # (zero-padded): the same shapes again and again, so oneDNN's compiled kernels are
+        # re-used instead of being compiled anew for every cut window.
+        full = box
         for k in range(stage, to, -1):
             st = self.stages[k]
             cut = _cut(box, st.box)
@@ -165,7 +185,7 @@ class WindowedBackprop:
             if st.kind == "conv":
                 g, box = self._conv_backward(st, g, box)
             else:
-                g, box = self._fire_backward(st, g, box)
+                g, box, full = self._fire_backward(st, g, box, full)
         return g, box
 
     @staticmethod
@@ -180,25 +200,33 @@ class WindowedBackprop:
         return img, (s * r0, s * r0 + out[0], s * c0, s * c0 + out[1])
 
     @staticmethod
-    def _fire_backward(st: _Stage, g: torch.Tensor, box: Box):
+    def _fire_backward(st: _Stage, g: torch.Tensor, box: Box, full: Box):
         B = g.shape[0]
         E = st.w_e1.shape[1]
         _, S, H, W = st.s_gate.shape
         r0, r1, c0, c1 = box
         h, w = r1 - r0, c1 - c0
-        # Expand 3x3 (padding 1): the window grows by one unit on each side.
-        gs = F.conv_transpose2d(g[:, E:], st.w_e3)
-        gs[:, :, 1 : h + 1, 1 : w + 1] += torch.matmul(st.w_e1, g[:, :E].reshape(B, E, -1)).reshape(
-            B, S, h, w
-        )
+        # Expand 3x3 (padding 1), on the uncut window: the window grows by one unit on
+        # each side.
+        g3 = g[:, E:]
+        if full != box:
+            g3 = F.pad(g3, (c0 - full[2], full[3] - c1, r0 - full[0], full[1] - r1))
+        gs = F.conv_transpose2d(g3, st.w_e3)
         sb = (max(r0 - 1, 0), min(r1 + 1, H), max(c0 - 1, 0), min(c1 + 1, W))
-        gs = gs[..., sb[0] - r0 + 1 : sb[1] - r0 + 1, sb[2] - c0 + 1 : sb[3] - c0 + 1]
+        gs = gs[
+            ...,
+            sb[0] - full[0] + 1 : sb[1] - full[0] + 1,
+            sb[2] - full[2] + 1 : sb[3] - full[2] + 1,
+        ]
+        e1 = torch.matmul(st.w_e1, g[:, :E].reshape(B, E, -1)).reshape(B, S, h, w)
+        gs[..., r0 - sb[0] : r1 - sb[0], c0 - sb[2] : c1 - sb[2]] += e1
         gs = gs * st.s_gate[..., sb[0] : sb[1], sb[2] : sb[3]]
+        full = (full[0] - 1, full[1] + 1, full[2] - 1, full[3] + 1)
         hs, ws = sb[1] - sb[0], sb[3] - sb[2]
         gx = torch.matmul(st.w_sq, gs.reshape(B, S, -1))
         cin = gx.shape[1]
         if st.pool_in is None:
-            return gx.reshape(B, cin, hs, ws), sb
+            return gx.reshape(B, cin, hs, ws), sb, full
         # Max pooling 3x3/2: each pooled value came from the input unit its index names.
         Hi, Wi = st.pool_in
         pb = (2 * sb[0], min(2 * sb[1] + 1, Hi), 2 * sb[2], min(2 * sb[3] + 1, Wi))
@@ -208,7 +236,8 @@ class WindowedBackprop:
         local = (rows * wp + cols).reshape(1, cin, -1).expand(B, cin, hs * ws)
         gp = torch.zeros(B, cin, hp * wp)
         gp.scatter_add_(2, local, gx)
-        return gp.reshape(B, cin, hp, wp), pb
+        full = (2 * full[0], 2 * full[1] + 1, 2 * full[2], 2 * full[3] + 1)
+        return gp.reshape(B, cin, hp, wp), pb, full
 
     def saliency(self, stage: int, f: int, unit: tuple[int, int]) -> torch.Tensor:
         """|d out_stage[f, unit] / d image| summed over channels, on the full input."""
