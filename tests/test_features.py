@@ -16,7 +16,8 @@ from drake_hiergrasp.features.learning import (
     predict,
 )
 from drake_hiergrasp.features.model_io import ModelFileError, load_model, save_model
-from drake_hiergrasp.features.tracing import Tracer, reference_trace
+from drake_hiergrasp.features.parallel import one_torch_thread
+from drake_hiergrasp.features.tracing import Tracer, perceive_and_trace, reference_trace
 from drake_hiergrasp.features.windowed import WindowedBackprop
 from drake_hiergrasp.perception.masked_cnn import perceive
 
@@ -40,6 +41,14 @@ def cylinder_model(learner, records):
     return learner.learn(records["cylinder"])
 
 
+@pytest.fixture
+def one_thread():
+    """Plain autograd passes are many small operations: with two threads on shared cores
+    they can take seconds each."""
+    with one_torch_thread():
+        yield
+
+
 def _autograd_grad(net, p, stage, seed, to=-1):
     """Plain autograd on the full crop: d <seed, out_stage> / d (image or stage ``to``)."""
     with torch.no_grad():
@@ -50,14 +59,14 @@ def _autograd_grad(net, p, stage, seed, to=-1):
     return g[0]
 
 
-def test_windowed_backprop_equals_autograd_on_the_full_crop(squeezenet, records):
+def test_windowed_backprop_equals_autograd_on_the_full_crop(squeezenet, records, one_thread):
     """Back-propagating through receptive-field windows only gives autograd's gradient."""
     net = squeezenet
     p = perceive(records["cuboid"][0].frame, net)
     i3, i4, i5 = net.role_indices
-    wb = WindowedBackprop(net, p.x, p.mask, i5)
+    wb = WindowedBackprop(net, p.x, p.mask, i5, keep=(i3, i4, i5))
     for k in (i3, i4, i5):  # the kept forward pass is the perceiver's
-        assert wb.shapes[k] == tuple(p.activations[k].shape[1:])
+        assert torch.equal(wb.activations[k], p.activations[k])
     rng = np.random.default_rng(1)
     for stage, to in ((i3, -1), (i4, -1), (i5, i4), (i4, 2)):
         a = p.activations[stage][0]
@@ -90,7 +99,7 @@ def _top_unit(m):
     return (flat // m.shape[-1], flat % m.shape[-1]), float(m.reshape(-1)[flat])
 
 
-def test_fast_tracing_matches_the_reference_loop(squeezenet, records, cylinder_model):
+def test_fast_tracing_matches_the_reference_loop(squeezenet, records, cylinder_model, one_thread):
     """Same units, responses and 3D locations (to 0.01 mm) as full forward and backward
     passes, whether features are traced one by one or prefetched in batches."""
     p = perceive(records["cylinder"][0].frame, squeezenet)
@@ -103,9 +112,10 @@ def test_fast_tracing_matches_the_reference_loop(squeezenet, records, cylinder_m
     ]
     batched.prefetch([batched.path_end(f) for f in feats])
     assert batched._img  # the batches were memoised
+    kept = perceive_and_trace(records["cylinder"][0].frame, squeezenet)  # one forward pass
     for f in feats:
         fast, pre, ref = tracer.trace(f), batched.trace(f), reference_trace(squeezenet, p, f)
-        for loc in (fast, pre):
+        for loc in (fast, pre, kept.trace(f)):
             assert loc.unit == ref.unit and loc.response == pytest.approx(ref.response, rel=1e-5)
             assert (loc.p_C is None) == (ref.p_C is None)
             if loc.p_C is not None:
@@ -122,7 +132,9 @@ def test_fast_tracing_matches_the_reference_loop(squeezenet, records, cylinder_m
     )
 
 
-def test_fast_tracing_to_an_early_layer_matches_autograd(squeezenet, records, cylinder_model):
+def test_fast_tracing_to_an_early_layer_matches_autograd(
+    squeezenet, records, cylinder_model, one_thread
+):
     """locate_at='fire3': the windowed path equals the autograd fallback."""
     p = perceive(records["cylinder"][1].frame, squeezenet)
     fast, slow = Tracer(squeezenet, p, locate_at="fire3"), Tracer(squeezenet, p, locate_at="fire3")

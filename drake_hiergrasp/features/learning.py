@@ -33,7 +33,7 @@ import numpy as np
 import torch
 
 from drake_hiergrasp.features import parallel
-from drake_hiergrasp.features.tracing import Located, Tracer
+from drake_hiergrasp.features.tracing import Located, Tracer, perceive_and_trace
 from drake_hiergrasp.perception.backbones import Backbone
 from drake_hiergrasp.perception.masked_cnn import Perception, PerceptionConfig, perceive
 from drake_hiergrasp.sensing.rgbd import RgbdFrame
@@ -459,7 +459,13 @@ def _variances(offs: np.ndarray, min_fraction: float) -> np.ndarray:
 
 def locate_votes(model: GraspModel, backbone: Backbone, tracer: Tracer) -> dict[str, list[Vote]]:
     """Traces the model's kept features on a perceived frame: per end effector, the
-    features that fired, with their positions and grasp-point votes (camera frame)."""
+    features that fired, with their positions and grasp-point votes (camera frame). Runs
+    with one torch thread, like ``FeatureLearner.learn`` (see there)."""
+    with parallel.one_torch_thread():
+        return _locate_votes(model, backbone, tracer)
+
+
+def _locate_votes(model: GraspModel, backbone: Backbone, tracer: Tracer) -> dict[str, list[Vote]]:
     check_backbone(model, backbone)
     R_CT = table_rotation(tracer.p)
     learner = FeatureLearner(backbone, model.config)
@@ -517,12 +523,16 @@ def predict(
     perception: Perception | None = None,
     tracer: Tracer | None = None,
 ) -> GraspPrediction:
-    """Grasp points for a new frame: trace the kept features, vote, weighted mean."""
+    """Grasp points for a new frame: trace the kept features, vote, weighted mean.
+
+    Runs with one torch thread, like ``FeatureLearner.learn`` (see there)."""
     check_backbone(model, backbone)
-    if tracer is None:
-        perception = perception or perceive(frame, backbone, model.perception)
-        tracer = Tracer(backbone, perception, locate_at=model.config.locate_at)
-    votes = locate_votes(model, backbone, tracer)
+    with parallel.one_torch_thread():
+        if tracer is None and perception is None:
+            tracer = perceive_and_trace(frame, backbone, model.perception, model.config.locate_at)
+        elif tracer is None:
+            tracer = Tracer(backbone, perception, locate_at=model.config.locate_at)
+        votes = locate_votes(model, backbone, tracer)
     points = grasp_points(model, votes)
     if model.method == "conv5-max":
         votes = {e: [max(v, key=lambda x: x.response)] for e, v in votes.items() if v}

@@ -23,7 +23,7 @@ import torch
 
 from drake_hiergrasp.features import windowed
 from drake_hiergrasp.perception.backbones import Backbone
-from drake_hiergrasp.perception.masked_cnn import Perception
+from drake_hiergrasp.perception.masked_cnn import Perception, PerceptionConfig, perceive
 
 Unit = tuple[int, int]  # (row, col) in a layer's map
 
@@ -325,6 +325,27 @@ class Tracer:
                     loc = self._locate_window(s, box, 1.0, unit)
                     self._img[(stage, f, unit)] = new[(stage, f, unit)] = (loc.p_C, loc.uv)
         return new
+
+
+def perceive_and_trace(
+    frame, backbone: Backbone, config: PerceptionConfig | None = None, locate_at: str = "image"
+) -> Tracer:
+    """Perceives ``frame`` and returns its ``Tracer``, which keeps the perceiver's forward
+    pass for its back-propagations (one forward pass where ``perceive`` and then
+    ``Tracer`` would run two)."""
+    if not windowed.supports(backbone):
+        return Tracer(backbone, perceive(frame, backbone, config), locate_at=locate_at)
+    kept = {}
+
+    def forward(x, mask):
+        kept["wb"] = windowed.WindowedBackprop(
+            backbone, x, mask, backbone.role_indices[2], keep=backbone.role_indices
+        )
+        return kept["wb"].activations
+
+    tracer = Tracer(backbone, perceive(frame, backbone, config, forward=forward), locate_at)
+    tracer._wb = kept["wb"]
+    return tracer
 
 
 def locate_from_saliency(

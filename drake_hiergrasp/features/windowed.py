@@ -91,7 +91,8 @@ class WindowedBackprop:
     Gradients carry a leading batch dimension: B seeds on the same window go back together.
     With ``start`` > 0, ``x`` is the (masked) output of stage ``start`` - 1 and only the
     stages from ``start`` on are kept: gradients then go down to stage ``start`` - 1 at
-    the lowest (layer-to-layer gradients need no more).
+    the lowest (layer-to-layer gradients need no more). The outputs of the stages in
+    ``keep`` are kept in ``activations`` (as ``Backbone.forward_stages`` gives them).
     """
 
     def __init__(
@@ -101,6 +102,7 @@ class WindowedBackprop:
         mask: torch.Tensor,
         upto: int,
         start: int = 0,
+        keep: tuple[int, ...] = (),
     ):
         if not supports(backbone):
             raise ValueError(f"windowed back-propagation does not support {backbone.name}")
@@ -111,6 +113,7 @@ class WindowedBackprop:
             [tuple(x.shape[1:])] if start > 0 else []
         )
         """(C, h, w) of each stage's output."""
+        self.activations: dict[int, torch.Tensor] = {}
         with torch.no_grad():
             h = x
             for k in range(start, upto + 1):
@@ -151,6 +154,8 @@ class WindowedBackprop:
                     )
                 self.stages.append(info)
                 self.shapes.append(tuple(h.shape[1:]))
+                if k in keep:
+                    self.activations[k] = h
 
     # ---------------------------------------------------------------------------------------
     def unit_grads(self, stage: int, filters, unit: tuple[int, int], to: int = -1):

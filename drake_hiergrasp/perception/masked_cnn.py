@@ -87,8 +87,12 @@ def perceive(
     backbone: Backbone,
     config: PerceptionConfig | None = None,
     segmentation: Segmentation | None = None,
+    forward=None,
 ) -> Perception:
-    """Segments ``frame``, crops it around the object and runs the masked forward pass."""
+    """Segments ``frame``, crops it around the object and runs the masked forward pass.
+
+    ``forward(x, mask)``, if given, runs the forward pass instead and returns the role
+    stages' outputs by stage index (for a caller that keeps more of the pass)."""
     config = config or PerceptionConfig()
     seg = segmentation or segment_object(frame, config.segmentation)
     A = crop_transform(seg.mask, config.crop)
@@ -127,10 +131,13 @@ def perceive(
     )
     x = backbone.preprocess(color)
     m = torch.from_numpy(mask.astype(np.float32))
-    with torch.no_grad():
-        acts = backbone.forward_stages(
-            x, m, upto=backbone.role_indices[2], keep=backbone.role_indices
-        )
+    if forward is not None:
+        acts = forward(x, m)
+    else:
+        with torch.no_grad():
+            acts = backbone.forward_stages(
+                x, m, upto=backbone.role_indices[2], keep=backbone.role_indices
+            )
     return Perception(
         frame=frame, segmentation=seg, A_crop=A, x=x, mask=m, points_C=points, activations=acts
     )
