@@ -25,13 +25,15 @@ individual filters per layer), ``conv5-filter`` (individual conv-5 filters only)
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 import torch
 
-from drake_hiergrasp.features.tracing import Located, Tracer
+from drake_hiergrasp.features import parallel
+from drake_hiergrasp.features.tracing import Located, Tracer, perceive_and_trace
 from drake_hiergrasp.perception.backbones import Backbone
 from drake_hiergrasp.perception.masked_cnn import Perception, PerceptionConfig, perceive
 from drake_hiergrasp.sensing.rgbd import RgbdFrame
@@ -209,8 +211,10 @@ def _top(scores: torch.Tensor, k: int, exclude: Sequence[int] = ()) -> list[int]
 class FeatureLearner:
     """Learns a ``GraspModel`` from demonstrations (records of one grasp type).
 
-    ``perceive_record`` maps a record to its ``Perception``; pass a memoising one to share
-    forward passes (and, through ``tracers``, gradients) between cross-validation folds.
+    ``tracers`` memoises each record's forward pass and traced paths by record id; pass
+    the same dict to share them between cross-validation folds. ``workers``: processes for
+    the per-record work (perceiving, locating features; ``parallel.default_workers()``
+    when None, 1 for none); results are the same either way.
     """
 
     def __init__(
@@ -219,11 +223,13 @@ class FeatureLearner:
         config: FeatureConfig | None = None,
         perception_config: PerceptionConfig | None = None,
         tracers: dict | None = None,
+        workers: int | None = None,
     ):
         self.net = backbone
         self.config = config or FeatureConfig()
         self.perception_config = perception_config or PerceptionConfig()
         self.tracers = tracers if tracers is not None else {}
+        self.workers = parallel.default_workers() if workers is None else workers
 
     def tracer(self, record) -> Tracer:
         key = record.record_id
@@ -231,6 +237,38 @@ class FeatureLearner:
             p = perceive(record.frame, self.net, self.perception_config)
             self.tracers[key] = Tracer(self.net, p, locate_at=self.config.locate_at)
         return self.tracers[key]
+
+    def _perceive_all(self, records: list, progress: Callable | None) -> list[Tracer]:
+        """Tracers of all records; the records not memoised are perceived in the workers."""
+        todo = list({r.record_id: r for r in records if r.record_id not in self.tracers}.values())
+
+        def work(r):  # in a worker: the frame is not sent back (the parent has it)
+            return dataclasses.replace(
+                perceive(r.frame, self.net, self.perception_config), frame=None
+            )
+
+        results = parallel.fork_imap(work, todo, self.workers)
+        for i, p in progress(results) if progress else results:
+            p.frame = todo[i].frame
+            self.tracers[todo[i].record_id] = Tracer(self.net, p, locate_at=self.config.locate_at)
+        return [self.tracer(r) for r in records]
+
+    def _prefetch_all(self, tracers: list[Tracer], feats: list[tuple]) -> None:
+        """Locates ``feats`` in every tracer (memoised), the tracers spread over the workers."""
+        jobs = []
+        for t in dict.fromkeys(tracers):
+            ends = t.pending([self._end(t, f) for f in feats])
+            if ends:
+                jobs.append((t, ends))
+
+        def work(job):
+            t, ends = job
+            new = t.prefetch(ends)  # the new memo entries
+            t.release()  # its kept forward pass is large; the results stay memoised
+            return new
+
+        for i, new in parallel.fork_imap(work, jobs, self.workers):
+            jobs[i][0]._img.update(new)
 
     # -- the tree -----------------------------------------------------------------------
     def consistent_conv5(self, tracers: list[Tracer], k: int) -> list[int]:
@@ -270,7 +308,16 @@ class FeatureLearner:
     def learn(
         self, records: list, method: str = "hier-feat", progress: Callable | None = None
     ) -> GraspModel:
-        """Learns from ``records`` (all of one grasp type)."""
+        """Learns from ``records`` (all of one grasp type).
+
+        Runs with one torch thread per process (the caller's setting is restored after):
+        the work is many small tensor operations, which two threads do no faster, and
+        much slower when the cores are shared with other jobs; records are spread over
+        ``workers`` processes instead (``parallel``)."""
+        with parallel.one_torch_thread():
+            return self._learn(records, method, progress)
+
+    def _learn(self, records: list, method: str, progress: Callable | None) -> GraspModel:
         if method not in METHODS:
             raise LearningError(f"unknown method '{method}'; choose from {METHODS}")
         cfg = self.config
@@ -283,8 +330,7 @@ class FeatureLearner:
             raise LearningError(
                 f"demonstrations mix grasp types {sorted(types)}; learn one model per type"
             )
-        iterator = progress(records) if progress else records
-        tracers = [self.tracer(r) for r in iterator]
+        tracers = self._perceive_all(records, progress)
         R_CT = [table_rotation(t.p) for t in tracers]
         i3, i4, i5 = self.net.role_indices
 
@@ -322,6 +368,7 @@ class FeatureLearner:
 
         # Locate every candidate feature in every demonstration.
         all_feats = sorted(set(conv4_feats) | set(conv3_feats))
+        self._prefetch_all(tracers, all_feats)
         positions = {f: [self._locate(t, f) for t in tracers] for f in all_feats}
         targets = {
             "hand_frame": [r.p_CH for r in records],
@@ -358,6 +405,13 @@ class FeatureLearner:
             stage = {-5: 2, -4: 1, -3: 0}[f[0]]
             return t.trace_filter(self.net.role_indices[stage], f[1])
         return t.trace(f)
+
+    def _end(self, t: Tracer, f: tuple) -> tuple:
+        """Where ``_locate`` will back-propagate from (for ``Tracer.prefetch``)."""
+        if f[0] < 0:
+            stage = {-5: 2, -4: 1, -3: 0}[f[0]]
+            return t.filter_end(self.net.role_indices[stage], f[1])
+        return t.path_end(f)
 
     def _select(self, method, stats, conv5) -> dict[str, EffectorModel]:
         n = self.config.n if method != "conv5-max" else self.config.n5
@@ -405,10 +459,19 @@ def _variances(offs: np.ndarray, min_fraction: float) -> np.ndarray:
 
 def locate_votes(model: GraspModel, backbone: Backbone, tracer: Tracer) -> dict[str, list[Vote]]:
     """Traces the model's kept features on a perceived frame: per end effector, the
-    features that fired, with their positions and grasp-point votes (camera frame)."""
+    features that fired, with their positions and grasp-point votes (camera frame). Runs
+    with one torch thread, like ``FeatureLearner.learn`` (see there)."""
+    with parallel.one_torch_thread():
+        return _locate_votes(model, backbone, tracer)
+
+
+def _locate_votes(model: GraspModel, backbone: Backbone, tracer: Tracer) -> dict[str, list[Vote]]:
     check_backbone(model, backbone)
     R_CT = table_rotation(tracer.p)
     learner = FeatureLearner(backbone, model.config)
+    tracer.prefetch(
+        [learner._end(tracer, tuple(f)) for em in model.effectors.values() for f in em.features]
+    )
     votes = {}
     for e, em in model.effectors.items():
         found = []
@@ -460,12 +523,16 @@ def predict(
     perception: Perception | None = None,
     tracer: Tracer | None = None,
 ) -> GraspPrediction:
-    """Grasp points for a new frame: trace the kept features, vote, weighted mean."""
+    """Grasp points for a new frame: trace the kept features, vote, weighted mean.
+
+    Runs with one torch thread, like ``FeatureLearner.learn`` (see there)."""
     check_backbone(model, backbone)
-    if tracer is None:
-        perception = perception or perceive(frame, backbone, model.perception)
-        tracer = Tracer(backbone, perception, locate_at=model.config.locate_at)
-    votes = locate_votes(model, backbone, tracer)
+    with parallel.one_torch_thread():
+        if tracer is None and perception is None:
+            tracer = perceive_and_trace(frame, backbone, model.perception, model.config.locate_at)
+        elif tracer is None:
+            tracer = Tracer(backbone, perception, locate_at=model.config.locate_at)
+        votes = locate_votes(model, backbone, tracer)
     points = grasp_points(model, votes)
     if model.method == "conv5-max":
         votes = {e: [max(v, key=lambda x: x.response)] for e, v in votes.items() if v}
