@@ -247,7 +247,7 @@ class FeatureLearner:
                 perceive(r.frame, self.net, self.perception_config), frame=None
             )
 
-        results = parallel.fork_imap(work, todo, self.workers)
+        results = parallel.Sized(parallel.fork_imap(work, todo, self.workers), len(todo))
         for i, p in progress(results) if progress else results:
             p.frame = todo[i].frame
             self.tracers[todo[i].record_id] = Tracer(self.net, p, locate_at=self.config.locate_at)

@@ -48,6 +48,19 @@ def one_torch_thread():
         torch.set_num_threads(n)
 
 
+class Sized:
+    """An iterator with a known length (so that progress bars show a total)."""
+
+    def __init__(self, iterator: Iterator, n: int):
+        self._it, self._n = iterator, n
+
+    def __iter__(self) -> Iterator:
+        return self._it
+
+    def __len__(self) -> int:
+        return self._n
+
+
 def _init_worker() -> None:
     torch.set_num_threads(1)
 
