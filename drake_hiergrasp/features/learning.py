@@ -33,7 +33,7 @@ import numpy as np
 import torch
 
 from drake_hiergrasp.features import parallel
-from drake_hiergrasp.features.tracing import Located, Tracer, perceive_and_trace
+from drake_hiergrasp.features.tracing import Tracer, perceive_and_trace
 from drake_hiergrasp.perception.backbones import Backbone
 from drake_hiergrasp.perception.masked_cnn import Perception, PerceptionConfig, perceive
 from drake_hiergrasp.sensing.rgbd import RgbdFrame
@@ -257,7 +257,7 @@ class FeatureLearner:
         """Locates ``feats`` in every tracer (memoised), the tracers spread over the workers."""
         jobs = []
         for t in dict.fromkeys(tracers):
-            ends = t.pending([self._end(t, f) for f in feats])
+            ends = t.pending([t.feature_end(f) for f in feats])
             if ends:
                 jobs.append((t, ends))
 
@@ -369,7 +369,7 @@ class FeatureLearner:
         # Locate every candidate feature in every demonstration.
         all_feats = sorted(set(conv4_feats) | set(conv3_feats))
         self._prefetch_all(tracers, all_feats)
-        positions = {f: [self._locate(t, f) for t in tracers] for f in all_feats}
+        positions = {f: [t.locate_end(t.feature_end(f)) for t in tracers] for f in all_feats}
         targets = {
             "hand_frame": [r.p_CH for r in records],
             "thumb_tip": [r.p_CT for r in records],
@@ -399,19 +399,6 @@ class FeatureLearner:
             perception=self.perception_config,
             posture=hand_posture(records, R_CT),
         )
-
-    def _locate(self, t: Tracer, f: tuple) -> Located:
-        if f[0] < 0:  # an individual filter
-            stage = {-5: 2, -4: 1, -3: 0}[f[0]]
-            return t.trace_filter(self.net.role_indices[stage], f[1])
-        return t.trace(f)
-
-    def _end(self, t: Tracer, f: tuple) -> tuple:
-        """Where ``_locate`` will back-propagate from (for ``Tracer.prefetch``)."""
-        if f[0] < 0:
-            stage = {-5: 2, -4: 1, -3: 0}[f[0]]
-            return t.filter_end(self.net.role_indices[stage], f[1])
-        return t.path_end(f)
 
     def _select(self, method, stats, conv5) -> dict[str, EffectorModel]:
         n = self.config.n if method != "conv5-max" else self.config.n5
@@ -468,15 +455,14 @@ def locate_votes(model: GraspModel, backbone: Backbone, tracer: Tracer) -> dict[
 def _locate_votes(model: GraspModel, backbone: Backbone, tracer: Tracer) -> dict[str, list[Vote]]:
     check_backbone(model, backbone)
     R_CT = table_rotation(tracer.p)
-    learner = FeatureLearner(backbone, model.config)
     tracer.prefetch(
-        [learner._end(tracer, tuple(f)) for em in model.effectors.values() for f in em.features]
+        [tracer.feature_end(tuple(f)) for em in model.effectors.values() for f in em.features]
     )
     votes = {}
     for e, em in model.effectors.items():
         found = []
         for f, offs in zip(em.features, em.offsets_T):
-            loc = learner._locate(tracer, tuple(f))
+            loc = tracer.locate_end(tracer.feature_end(tuple(f)))
             if loc.p_C is None or loc.response <= 0:
                 continue
             ok = np.isfinite(offs[:, 0])

@@ -197,19 +197,7 @@ class Tracer:
             return locate_from_saliency(s, self.p, response, unit, self._geometry())
         if self._grid is None:
             self._grid = _location_grid(self.p, self._location_shape(), self._geometry())
-        pts, valid, cols, rows = self._grid
-        r0, r1, c0, c1 = box
-        if r1 <= r0 or c1 <= c0:
-            return Located(response, unit, None)
-        wts = s.astype(np.float64) * valid[r0:r1, c0:c1]
-        total = wts.sum()
-        if total <= 0:
-            return Located(response, unit, None)
-        p_C = np.tensordot(wts, pts[r0:r1, c0:c1], 2) / total
-        uv_crop = np.array(
-            [(cols[c0:c1] * wts.sum(0)).sum() / total, (rows[r0:r1] * wts.sum(1)).sum() / total]
-        )
-        return Located(response, unit, p_C, self.p.crop_to_frame(uv_crop))
+        return _weighted_location(s, box, self._grid, self.p, response, unit)
 
     def _geometry(self):
         return None if self.locate_stage < 0 else self.net.geometry[self.locate_stage]
@@ -269,7 +257,16 @@ class Tracer:
         unit, value = _argmax2d(self.a[stage][0, f])
         return stage, f, unit, max(value, 0.0)
 
-    def _locate_end(self, end: tuple[int, int, Unit, float]) -> Located:
+    def feature_end(self, feature: tuple[int, ...]) -> tuple[int, int, Unit, float]:
+        """``path_end`` of a hierarchical feature, or ``filter_end`` of an individual
+        filter's key (-layer, filter), as ``GraspModel`` stores them."""
+        if feature[0] < 0:
+            stage = {-5: self.i5, -4: self.i4, -3: self.i3}[feature[0]]
+            return self.filter_end(stage, feature[1])
+        return self.path_end(feature)
+
+    def locate_end(self, end: tuple[int, int, Unit, float]) -> Located:
+        """Locates a path end (``path_end`` / ``filter_end``; memoised)."""
         stage, f, unit, value = end
         if value <= 0:
             return Located(0.0, unit, None)
@@ -282,14 +279,14 @@ class Tracer:
         end = self.path_end(feature)
         if not locate:
             return Located(end[3], end[2], None)
-        return self._locate_end(end)
+        return self.locate_end(end)
 
     def trace_filter(self, stage: int, f: int, locate: bool = True) -> Located:
         """An individual filter (no parent): its own max activation unit (baselines)."""
         end = self.filter_end(stage, f)
         if not locate:
             return Located(end[3], end[2], None)
-        return self._locate_end(end)
+        return self.locate_end(end)
 
     def pending(self, ends: list[tuple[int, int, Unit, float]]) -> list:
         """The path ends (``path_end`` / ``filter_end``) whose locations are not memoised."""
@@ -311,7 +308,7 @@ class Tracer:
         groups: dict = {}
         for stage, f, unit, value in todo:
             if stage == self.i5 or not self._windowed:
-                self._locate_end((stage, f, unit, value))
+                self.locate_end((stage, f, unit, value))
                 key = ("conv5", f, unit) if stage == self.i5 else (stage, f, unit)
                 new[key] = self._img[key]
             else:
@@ -357,24 +354,25 @@ def locate_from_saliency(
     each standing for the crop pixel at its receptive-field centre.
     """
     h, w = s.shape
-    if geometry is None:
-        cols, rows = np.meshgrid(np.arange(w, dtype=float), np.arange(h, dtype=float))
-    else:
-        cols, rows = np.meshgrid(
-            geometry.offset + geometry.stride * np.arange(w, dtype=float),
-            geometry.offset + geometry.stride * np.arange(h, dtype=float),
-        )
-    S = p.points_C.shape[0]
-    ri = np.clip(np.round(rows).astype(int), 0, S - 1)
-    ci = np.clip(np.round(cols).astype(int), 0, S - 1)
-    pts = p.points_C[ri, ci]
-    valid = np.isfinite(pts[..., 2]) & (p.mask.numpy()[ri, ci] > 0)
-    wts = s * valid
+    return _weighted_location(
+        s, (0, h, 0, w), _location_grid(p, (h, w), geometry), p, response, unit
+    )
+
+
+def _weighted_location(s: np.ndarray, box, grid, p: Perception, response, unit) -> Located:
+    """The weighted mean of ``grid``'s points and pixels with weights ``s`` on ``box``."""
+    pts, valid, cols, rows = grid
+    r0, r1, c0, c1 = box
+    if r1 <= r0 or c1 <= c0:
+        return Located(response, unit, None)
+    wts = s.astype(np.float64) * valid[r0:r1, c0:c1]
     total = wts.sum()
     if total <= 0:
         return Located(response, unit, None)
-    p_C = (np.nan_to_num(pts) * wts[..., None]).reshape(-1, 3).sum(0) / total
-    uv_crop = np.array([(cols * wts).sum() / total, (rows * wts).sum() / total])
+    p_C = np.tensordot(wts, pts[r0:r1, c0:c1], 2) / total
+    uv_crop = np.array(
+        [(cols[c0:c1] * wts.sum(0)).sum() / total, (rows[r0:r1] * wts.sum(1)).sum() / total]
+    )
     return Located(response, unit, p_C, p.crop_to_frame(uv_crop))
 
 

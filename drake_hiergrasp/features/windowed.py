@@ -243,10 +243,3 @@ class WindowedBackprop:
         gp.scatter_add_(2, local, gx)
         full = (2 * full[0], 2 * full[1] + 1, 2 * full[2], 2 * full[3] + 1)
         return gp.reshape(B, cin, hp, wp), pb, full
-
-    def saliency(self, stage: int, f: int, unit: tuple[int, int]) -> torch.Tensor:
-        """|d out_stage[f, unit] / d image| summed over channels, on the full input."""
-        g, box = self.unit_grads(stage, [f], unit)
-        full = torch.zeros(self.shape)
-        full[box[0] : box[1], box[2] : box[3]] = g[0].abs().sum(0)
-        return full
