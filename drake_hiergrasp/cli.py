@@ -404,8 +404,46 @@ def _points_json(prediction, X_WC) -> dict:
     }
 
 
+def _numbers(text: str | None, n: int, option: str) -> tuple[float, ...] | None:
+    """'u,v' style option text as n finite numbers (None when not given)."""
+    if text is None:
+        return None
+    try:
+        values = tuple(float(x) for x in text.split(","))
+    except ValueError:
+        values = ()
+    if len(values) != n or not all(np.isfinite(values)):
+        raise click.BadParameter(f"expected {n} comma-separated numbers, got '{text}'", param_hint=option)
+    return values
+
+
+def _read_mask(path: Path, label: int | None) -> np.ndarray:
+    import cv2
+
+    if not path.is_file():
+        raise FrameError(f"mask file {path} does not exist")
+    m = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    if m is None:
+        raise FrameError(f"cannot read mask image {path}: not a PNG image, or damaged")
+    if m.ndim == 3:
+        m = m[..., 0]
+    out = m == label if label is not None else m > 0
+    if not out.any():
+        what = f"label {label}" if label is not None else "non-zero pixel"
+        raise FrameError(f"mask {path} has no {what}; give the object's pixels")
+    return out
+
+
 @cli.command()
-@model_option
+@click.option(
+    "--model",
+    "model_paths",
+    type=click.Path(path_type=Path),
+    multiple=True,
+    required=True,
+    help="A trained model (.npz, 'hiergrasp train'); give one per grasp type "
+    "(--model cuboid.npz --model cylinder.npz) to let the conv-5 features pick the type.",
+)
 @click.option(
     "--color", type=click.Path(path_type=Path), required=True, help="Color image (PNG or JPEG)."
 )
@@ -438,17 +476,31 @@ def _points_json(prediction, X_WC) -> dict:
     help="Camera pose X_WC: JSON {X_WC: 4x4}, .npy 4x4 or a .tf file "
     "(default: the camera frame is the world).",
 )
+@click.option("--at", "at_text", default=None, help="Grasp the object at this pixel: 'u,v'.")
+@click.option(
+    "--roi", "roi_text", default=None, help="Grasp the object in this box: 'u0,v0,u1,v1' (pixels)."
+)
+@click.option(
+    "--mask",
+    "mask_path",
+    type=click.Path(path_type=Path),
+    default=None,
+    help="Grasp the object in this mask image (non-zero pixels, or --mask-label).",
+)
+@click.option("--mask-label", type=int, default=None, help="The object's value in --mask.")
 @click.option(
     "--min-plane-fraction",
     type=float,
     default=None,
-    help="Fraction of the depth points the table plane must hold (default: the model's, "
-    "0.2); lower it for wide views where the table is small.",
+    help="Fraction of the depth points a candidate table plane must hold (default: the "
+    "model's).",
 )
 @out_option("predict")
 @force_option
+@click.pass_context
 def predict(
-    model_path,
+    ctx,
+    model_paths,
     color,
     depth,
     depth_scale,
@@ -458,20 +510,28 @@ def predict(
     cx,
     cy,
     pose,
+    at_text,
+    roi_text,
+    mask_path,
+    mask_label,
     min_plane_fraction,
     out,
     force,
 ):
-    """Grasp points for one RGB-D frame given as files: grasp.json (camera and world
-    frames, per-feature votes) and grasp.png (the points drawn on the image)."""
+    """Grasp points for one RGB-D frame given as files: grasp.json (the chosen object and
+    grasp type with the scores compared, camera and world frames, per-feature votes) and
+    grasp.png (the points drawn on the image). Without --at/--roi/--mask the features
+    choose the object; exits 1 when no grasp was found (grasp.json says why)."""
+    import dataclasses
     import json
 
     import torch
 
-    from drake_hiergrasp.features.learning import predict as predict_points
     from drake_hiergrasp.features.model_io import load_model
+    from drake_hiergrasp.features.selection import grasp_in_scene
     from drake_hiergrasp.figures import save_prediction
     from drake_hiergrasp.perception.backbones import make_backbone
+    from drake_hiergrasp.perception.segmentation import Target
     from drake_hiergrasp.sensing.files import intrinsics as make_K
     from drake_hiergrasp.sensing.files import load_frame
 
@@ -481,20 +541,47 @@ def predict(
         raise FrameError("give all four of --fx --fy --cx --cy, or an --intrinsics file")
     if all(given):
         K = make_K(fx, fy, cx, cy)
+    at = _numbers(at_text, 2, "--at")
+    roi = _numbers(roi_text, 4, "--roi")
+    if sum(x is not None for x in (at, roi, mask_path)) > 1:
+        raise click.UsageError("give at most one of --at, --roi and --mask")
     torch.set_num_threads(2)
-    model = load_model(model_path)
+    models = [load_model(p) for p in model_paths]
     if min_plane_fraction is not None:
-        import dataclasses
-
-        seg = dataclasses.replace(
-            model.perception.segmentation, min_plane_fraction=min_plane_fraction
-        )
-        model.perception = dataclasses.replace(model.perception, segmentation=seg)
+        for m in models:
+            seg = dataclasses.replace(m.perception.segmentation, min_plane_fraction=min_plane_fraction)
+            m.perception = dataclasses.replace(m.perception, segmentation=seg)
     frame = load_frame(color, depth, K, intrinsics, depth_scale, pose)
-    net = make_backbone(model.backbone, roles=tuple(model.roles))
-    prediction = predict_points(model, net, frame)
+    target = None
+    if at is not None:
+        target = Target(at=at)
+    elif roi is not None:
+        target = Target(roi=roi)
+    elif mask_path is not None:
+        target = Target(mask=_read_mask(mask_path, mask_label))
+    m0 = models[0]
+    net = make_backbone(m0.backbone, roles=tuple(m0.roles))
+    result = grasp_in_scene(models, net, frame, target)
     out = _fresh_dir(out, "predict", force)
-    data = {"model": str(model_path), "object_type": model.object_type, "method": model.method}
+    c = result.choice
+    data = {
+        "models": [str(p) for p in model_paths],
+        "object_type": c.object_type,
+        "method": result.model.method,
+        "target": {"at": at, "roi": roi, "mask": str(mask_path) if mask_path else None},
+        "chosen_object": {"index": c.object_index, "box": list(c.boxes[c.object_index])},
+        "objects": [{"box": list(b), "conv5_scores": s} for b, s in zip(c.boxes, c.scores)],
+        "grasp_found": result.prediction is not None,
+        "reason": result.reason,
+    }
+    scores = ", ".join(f"{t} {v:.2f}" for t, v in c.scores[c.object_index].items())
+    chose = f"object {c.object_index} of {len(c.boxes)} at box {list(c.boxes[c.object_index])}"
+    chose += f" as a {c.object_type} (conv-5 scores: {scores})"
+    if result.prediction is None:
+        (out / "grasp.json").write_text(json.dumps(data, indent=1) + "\n")
+        click.echo(f"chose {chose}; {result.reason}; wrote {out}/grasp.json")
+        ctx.exit(1)
+    prediction = result.prediction
     data |= _points_json(prediction, frame.X_WC)
     (out / "grasp.json").write_text(json.dumps(data, indent=1) + "\n")
     save_prediction(
@@ -502,10 +589,13 @@ def predict(
         frame.color,
         frame.K,
         prediction,
-        f"{model.method} {model.object_type} grasp points",
+        f"{result.model.method} {c.object_type} grasp points",
     )
     pts = ", ".join(f"{k} {np.round(v, 3).tolist()}" for k, v in prediction.points_C.items())
-    click.echo(f"grasp points (camera frame, m): {pts}; wrote {out}/grasp.json and grasp.png")
+    click.echo(
+        f"chose {chose}; grasp points (camera frame, m): {pts}; wrote {out}/grasp.json and "
+        "grasp.png"
+    )
 
 
 @cli.command()

@@ -127,7 +127,9 @@ def test_segmentation_on_real_primesense_frames():
 
         seg = segment_object(RgbdFrame(color, depth, K, RigidTransform()))
         truth = cv2.imread(str(REAL / "primesense_single" / f"segmask_{k}.png"), 0) > 127
-        ious.append((seg.raw_mask & truth).sum() / (seg.raw_mask | truth).sum())
+        # The object is a region of its own (the robot's grippers, cut by the image's
+        # border, are regions too: kept, not dropped).
+        ious.append(max((o & truth).sum() / (o | truth).sum() for o in seg.objects))
     assert np.mean(ious) > 0.5, ious
 
 

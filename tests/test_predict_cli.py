@@ -49,8 +49,14 @@ def test_predict_on_a_primesense_frame(real, small_models, tmp_path, capsys):
         ],
         capsys,
     )
-    assert rc == 0, text
+    # A grasp of the renders-trained small model, or no grasp with its reason: never a
+    # grasp under the mat (issue 12: the cuboid model used to put both tips 1-2 cm below).
+    assert rc in (0, 1), text
     data = json.loads((out / "grasp.json").read_text())
+    assert "chose object" in text and data["chosen_object"]["box"]
+    if rc == 1:
+        assert not data["grasp_found"] and data["reason"].startswith(("no grasp", "too few"))
+        return
     for e in ("hand_frame", "thumb_tip", "index_tip"):
         p_C = np.array(data["points_C"][e])
         assert 0.3 < p_C[2] < 1.5  # in front of the overhead camera, near the mat
@@ -83,13 +89,20 @@ def test_predict_on_a_tum_frame_with_fx_options(real, small_models, tmp_path, ca
     ]
     rc, text = _run(args, capsys)
     assert rc == 2 and "--depth-scale" in text and "Traceback" not in text
-    rc, text = _run(args + ["--depth-scale", "5000"], capsys)
-    # The desk is a small part of this wide view: the default refuses it, clearly.
-    assert rc == 2 and "no table plane" in text
-    args += ["--depth-scale", "5000", "--min-plane-fraction", "0.05"]
+    args += ["--depth-scale", "5000"]
+    # The desk is a small part of this wide view, and the floor a larger plane: the desk is
+    # the plane the objects stand on, and the chosen object is on it (image rows of the
+    # desk top, not the floor below it).
     rc, text = _run(args, capsys)
-    assert rc == 0, text
-    assert (out / "grasp.json").exists() and (out / "grasp.png").exists()
+    assert rc in (0, 1), text
+    data = json.loads((out / "grasp.json").read_text())
+    u0, v0, u1, v1 = data["chosen_object"]["box"]
+    assert 150 < v1 < 290, data["chosen_object"]
+    if rc == 0:
+        assert (out / "grasp.png").exists()
+        assert np.array(data["points_C"]["thumb_tip"])[2] < 2.5
+    else:
+        assert data["reason"]
     # The output folder is not overwritten without --force.
     rc, text = _run(args, capsys)
     assert rc == 2 and "--force" in text
@@ -136,7 +149,8 @@ def test_predict_errors_are_one_clear_line(real, small_models, tmp_path, capsys)
     )
     for extra, needle in cases:
         rc, text = _run(base + extra, capsys)
-        assert rc == 2, text
+        # Input errors exit 2; a grasp that was looked for and not found exits 1.
+        assert rc == (1 if needle == "too few features fired" else 2), text
         assert needle in text and "Traceback" not in text
         assert len(text.strip().splitlines()) == 1
     truncated = tmp_path / "bad.npz"

@@ -33,6 +33,7 @@ import numpy as np
 import torch
 
 from drake_hiergrasp.features import parallel
+from drake_hiergrasp.features.plausibility import SanityConfig, object_points, sanity_check
 from drake_hiergrasp.features.tracing import Tracer, perceive_and_trace
 from drake_hiergrasp.perception.backbones import Backbone
 from drake_hiergrasp.perception.masked_cnn import Perception, PerceptionConfig, perceive
@@ -46,6 +47,11 @@ EFFECTOR_LEVEL = {"hand_frame": 4, "thumb_tip": 3, "index_tip": 3}
 
 class LearningError(ValueError):
     """Learning or prediction cannot proceed; the message says why."""
+
+
+class NoGraspError(LearningError):
+    """Prediction ran but found no grasp it can stand by (too few features fired, or the
+    grasp points fail the geometric checks); the message says why."""
 
 
 @dataclass
@@ -99,6 +105,9 @@ class GraspModel:
     perception: PerceptionConfig = field(default_factory=PerceptionConfig)
     posture: HandPosture | None = None
     """How the demonstrations held the hand (for the robot's pre-shape), or None."""
+    conv5_reference: list[float] | None = None
+    """Mean over the demonstrations of each ``conv5`` filter's max in-mask response (the
+    scale of ``conv5_score``); None in models saved before it existed."""
 
 
 @dataclass
@@ -398,6 +407,7 @@ class FeatureLearner:
             training_records=[r.record_id for r in records],
             perception=self.perception_config,
             posture=hand_posture(records, R_CT),
+            conv5_reference=[float(np.mean([t.conv5_max(f)[1] for t in tracers])) for f in conv5],
         )
 
     def _select(self, method, stats, conv5) -> dict[str, EffectorModel]:
@@ -483,7 +493,7 @@ def grasp_points(model: GraspModel, votes: dict[str, list[Vote]]) -> dict[str, n
         if model.method == "conv5-max" and found:
             found = [max(found, key=lambda v: v.response)]
         elif len(found) < needed:
-            raise LearningError(
+            raise NoGraspError(
                 f"too few features fired for the {e.replace('_', ' ')}: {len(found)} of "
                 f"{len(em.features)} (need {model.config.min_votes}); the object may not "
                 f"be a {model.object_type}, or it is hidden"
@@ -502,24 +512,48 @@ def check_backbone(model: GraspModel, backbone: Backbone) -> None:
         )
 
 
+def conv5_score(model: GraspModel, backbone: Backbone, perception: Perception) -> float:
+    """How strongly the model's conv-5 filters respond on a perceived object: the mean over
+    ``model.conv5`` of each filter's max in-mask response divided by its mean on the
+    demonstrations (``conv5_reference``; the raw response for older models). About 1 on
+    objects like the demonstrated ones; comparable between models of different types."""
+    check_backbone(model, backbone)
+    a = perception.activations[backbone.role_indices[2]][0]
+    ref = model.conv5_reference or [1.0] * len(model.conv5)
+    return float(np.mean([float(a[f].max()) / max(r, 1e-9) for f, r in zip(model.conv5, ref)]))
+
+
 def predict(
     model: GraspModel,
     backbone: Backbone,
     frame: RgbdFrame | None = None,
     perception: Perception | None = None,
     tracer: Tracer | None = None,
+    segmentation=None,
+    sanity: SanityConfig | None = None,
 ) -> GraspPrediction:
     """Grasp points for a new frame: trace the kept features, vote, weighted mean.
 
-    Runs with one torch thread, like ``FeatureLearner.learn`` (see there)."""
+    ``segmentation`` (optional) is the table and object mask to use (for example one
+    object of ``segment_object(frame, target=...)``); by default everything on the table.
+    Grasp points that fail ``plausibility.sanity_check`` (a tip below the table, or far
+    from every object point) raise ``NoGraspError`` with the reason, as do too few fired
+    features. Runs with one torch thread, like ``FeatureLearner.learn`` (see there)."""
     check_backbone(model, backbone)
     with parallel.one_torch_thread():
         if tracer is None and perception is None:
-            tracer = perceive_and_trace(frame, backbone, model.perception, model.config.locate_at)
+            tracer = perceive_and_trace(
+                frame, backbone, model.perception, model.config.locate_at, segmentation
+            )
         elif tracer is None:
             tracer = Tracer(backbone, perception, locate_at=model.config.locate_at)
         votes = locate_votes(model, backbone, tracer)
     points = grasp_points(model, votes)
+    seg = tracer.p.segmentation
+    f = tracer.p.frame
+    reason = sanity_check(points, seg.plane_C, object_points(f.depth, f.K, seg.raw_mask), sanity)
+    if reason is not None:
+        raise NoGraspError(f"no grasp: {reason}")
     if model.method == "conv5-max":
         votes = {e: [max(v, key=lambda x: x.response)] for e, v in votes.items() if v}
     return GraspPrediction(points, votes, tracer.p)

@@ -53,6 +53,7 @@ def save_model(model: GraspModel, path: str | Path, overwrite: bool = False) -> 
         "roles": list(model.roles),
         "config": dataclasses.asdict(model.config),
         "conv5": model.conv5,
+        "conv5_reference": model.conv5_reference,
         "tree": model.tree,
         "training_records": model.training_records,
         "perception": dataclasses.asdict(model.perception),
@@ -136,8 +137,23 @@ def load_model(path: str | Path, backbone: str | None = None) -> GraspModel:
             training_records=list(meta["training_records"]),
             perception=perception,
             posture=posture,
+            conv5_reference=_reference(meta.get("conv5_reference"), len(meta["conv5"]), path),
         )
     except ModelFileError:
         raise
     except (KeyError, TypeError) as e:
         raise ModelFileError(f"{path} lacks or garbles the field {e}; retrain it") from None
+
+
+def _reference(values, n: int, path: Path) -> list[float] | None:
+    """The optional ``conv5_reference``: n positive finite numbers, or None."""
+    if values is None:
+        return None
+    ok = isinstance(values, list) and len(values) == n
+    ok = ok and all(isinstance(v, int | float) and np.isfinite(v) and v > 0 for v in values)
+    if not ok:
+        raise ModelFileError(
+            f"{path}: conv5_reference must be {n} positive numbers (one per conv-5 filter); "
+            "retrain the model"
+        )
+    return [float(v) for v in values]

@@ -325,13 +325,18 @@ class Tracer:
 
 
 def perceive_and_trace(
-    frame, backbone: Backbone, config: PerceptionConfig | None = None, locate_at: str = "image"
+    frame,
+    backbone: Backbone,
+    config: PerceptionConfig | None = None,
+    locate_at: str = "image",
+    segmentation=None,
 ) -> Tracer:
-    """Perceives ``frame`` and returns its ``Tracer``, which keeps the perceiver's forward
-    pass for its back-propagations (one forward pass where ``perceive`` and then
-    ``Tracer`` would run two)."""
+    """Perceives ``frame`` (with ``segmentation`` when given) and returns its ``Tracer``,
+    which keeps the perceiver's forward pass for its back-propagations (one forward pass
+    where ``perceive`` and then ``Tracer`` would run two)."""
     if not windowed.supports(backbone):
-        return Tracer(backbone, perceive(frame, backbone, config), locate_at=locate_at)
+        p = perceive(frame, backbone, config, segmentation=segmentation)
+        return Tracer(backbone, p, locate_at=locate_at)
     kept = {}
 
     def forward(x, mask):
@@ -340,7 +345,8 @@ def perceive_and_trace(
         )
         return kept["wb"].activations
 
-    tracer = Tracer(backbone, perceive(frame, backbone, config, forward=forward), locate_at)
+    p = perceive(frame, backbone, config, segmentation=segmentation, forward=forward)
+    tracer = Tracer(backbone, p, locate_at)
     tracer._wb = kept["wb"]
     return tracer
 

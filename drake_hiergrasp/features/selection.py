@@ -1,0 +1,143 @@
+"""Which object, and which grasp type: choosing by conv-5 responses.
+
+Given a frame with several objects on the table and one or more grasp models (one per grasp
+type), each object region is perceived on its own (its own crop, so scale is normalised as
+in training) and each model's consistent conv-5 filters score it (``conv5_score``). The
+object and grasp type with the highest score win: the features decide, as in the paper's
+clutter experiments, but per object, so a small target in a wide view is seen at the scale
+the features were learned at.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from drake_hiergrasp.features import parallel
+from drake_hiergrasp.features.learning import (
+    GraspModel,
+    GraspPrediction,
+    LearningError,
+    NoGraspError,
+    conv5_score,
+    predict,
+)
+from drake_hiergrasp.features.tracing import Tracer, perceive_and_trace
+from drake_hiergrasp.perception.backbones import Backbone
+from drake_hiergrasp.perception.segmentation import Segmentation, Target, segment_object
+from drake_hiergrasp.sensing.rgbd import RgbdFrame
+
+
+@dataclass
+class ObjectChoice:
+    """The chosen object and grasp type, with every score that was compared."""
+
+    object_index: int
+    """Index into ``Segmentation.objects``."""
+    object_type: str
+    scores: list[dict[str, float]]
+    """Per object region (``Segmentation.objects`` order): conv-5 score by grasp type."""
+    boxes: list[tuple[int, int, int, int]] = field(default_factory=list)
+    """Per object region: its (u0, v0, u1, v1) pixel box."""
+    tracer: Tracer | None = None
+    """The chosen object's perceived frame, ready for ``predict(..., tracer=...)``."""
+
+
+def _box(mask: np.ndarray) -> tuple[int, int, int, int]:
+    rows, cols = np.nonzero(mask)
+    return int(cols.min()), int(rows.min()), int(cols.max()) + 1, int(rows.max()) + 1
+
+
+def choose_object(
+    models: Sequence[GraspModel],
+    backbone: Backbone,
+    frame: RgbdFrame,
+    segmentation: Segmentation,
+    max_objects: int = 8,
+) -> ObjectChoice:
+    """Scores every object region (the ``max_objects`` largest) with every model and picks
+    the best (object, type). Models must share one backbone and perception config."""
+    if not models:
+        raise LearningError("give at least one model")
+    types = [m.object_type for m in models]
+    if len(set(types)) != len(types):
+        raise LearningError(f"give one model per grasp type, got types {types}")
+    config, locate_at = models[0].perception, models[0].config.locate_at
+    for m in models[1:]:
+        if (m.backbone, tuple(m.roles)) != (models[0].backbone, tuple(models[0].roles)):
+            raise LearningError(
+                f"the models use different backbones ({models[0].backbone} and {m.backbone}); "
+                "choose between models of one backbone"
+            )
+    if not segmentation.objects:
+        raise LearningError("no object regions to choose from")
+    sc = config.segmentation
+    dilation = max(1, int(round(sc.dilation * frame.depth.shape[1] / sc.reference_width)))
+    scores, boxes, best = [], [], (-np.inf, 0, types[0], None)
+    h, w = frame.depth.shape
+    n = min(max_objects, len(segmentation.objects))
+    boxes = [_box(segmentation.objects[k]) for k in range(n)]
+    # Objects wholly in view are preferred to ones cut by the image's border (seen in
+    # part, often the robot's own grippers); a cut object is chosen when it is all there is.
+    whole = [k for k in range(n) if not _cut(boxes[k], w, h)] if n > 1 else []
+    with parallel.one_torch_thread():
+        for k in range(n):
+            seg = segmentation.with_object(k, dilation)
+            tracer = perceive_and_trace(frame, backbone, config, locate_at, seg)
+            s = {m.object_type: conv5_score(m, backbone, tracer.p) for m in models}
+            scores.append(s)
+            t = max(s, key=s.get)
+            if (not whole or k in whole) and s[t] > best[0]:
+                best = (s[t], k, t, tracer)
+    return ObjectChoice(best[1], best[2], scores, boxes, best[3])
+
+
+def _cut(box: tuple[int, int, int, int], w: int, h: int) -> bool:
+    u0, v0, u1, v1 = box
+    return u0 == 0 or v0 == 0 or u1 == w or v1 == h
+
+
+@dataclass
+class SceneGrasp:
+    """The outcome of ``grasp_in_scene``: the chosen object and type, and either a grasp
+    prediction or the reason there is none."""
+
+    choice: ObjectChoice
+    segmentation: Segmentation
+    prediction: GraspPrediction | None = None
+    reason: str | None = None
+    """Why there is no grasp (None when there is one)."""
+    model: GraspModel | None = None
+    """The model that made the prediction (of ``choice.object_type``)."""
+
+    @property
+    def object_mask(self) -> np.ndarray:
+        """(H, W) bool raw mask of the chosen object."""
+        return self.segmentation.objects[self.choice.object_index]
+
+
+def grasp_in_scene(
+    models: Sequence[GraspModel],
+    backbone: Backbone,
+    frame: RgbdFrame,
+    target: Target | None = None,
+    max_objects: int = 8,
+) -> SceneGrasp:
+    """Grasp points for one object of a real or rendered scene.
+
+    With a ``target`` (pixel, box or mask) that object is grasped; without one, every
+    object region on the table is scored and the features choose (``choose_object``).
+    With several models (one per grasp type) the type whose conv-5 features respond most
+    on the object is used. Frame problems (no table, nothing at the target) raise
+    ``FrameError``; a prediction that finds no grasp is returned with its reason."""
+    config = models[0].perception.segmentation
+    seg = segment_object(frame, config, target)
+    choice = choose_object(models, backbone, frame, seg, max_objects)
+    model = next(m for m in models if m.object_type == choice.object_type)
+    try:
+        prediction = predict(model, backbone, tracer=choice.tracer)
+    except NoGraspError as e:
+        return SceneGrasp(choice, seg, None, str(e), model)
+    return SceneGrasp(choice, seg, prediction, None, model)
