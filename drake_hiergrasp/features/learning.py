@@ -551,7 +551,9 @@ def predict(
     points = grasp_points(model, votes)
     seg = tracer.p.segmentation
     f = tracer.p.frame
-    reason = sanity_check(points, seg.plane_C, object_points(f.depth, f.K, seg.raw_mask), sanity)
+    pts = object_points(f.depth, f.K, seg.raw_mask)
+    view = (f.depth, f.K, seg.raw_mask)
+    reason = sanity_check(points, seg.plane_C, pts, sanity, view)
     if reason is not None:
         raise NoGraspError(f"no grasp: {reason}")
     if model.method == "conv5-max":

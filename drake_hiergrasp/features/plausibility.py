@@ -58,8 +58,11 @@ def sanity_check(
     plane_C: np.ndarray,
     obj_points: np.ndarray,
     config: SanityConfig | None = None,
+    view: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
 ) -> str | None:
-    """Why these grasp points are no grasp, or None when they pass."""
+    """Why these grasp points are no grasp, or None when they pass. ``view`` (depth, K,
+    object mask), when given, lets a tip on the object's unseen far side pass (see
+    ``plausibility``)."""
     config = config or SanityConfig()
     for name, p in points_C.items():
         if not np.all(np.isfinite(p)):
@@ -71,7 +74,10 @@ def sanity_check(
         if name not in points_C:
             continue
         d = nearest_distance(obj_points, points_C[name])
-        if d > config.max_object_distance:
+        hidden = view is not None and _on_hidden_side(
+            points_C[name], obj_points, *view, config.max_object_distance
+        )
+        if d > config.max_object_distance and not hidden:
             return (
                 f"the {name.replace('_', ' ')} is {100 * d:.1f} cm from the nearest object point "
                 f"(more than {100 * config.max_object_distance:.0f} cm)"
@@ -111,7 +117,9 @@ class Plausibility:
 
 
 def _project(K: np.ndarray, p: np.ndarray) -> np.ndarray:
-    return np.stack([K[0, 0] * p[:, 0] / p[:, 2] + K[0, 2], K[1, 1] * p[:, 1] / p[:, 2] + K[1, 2]], 1)
+    return np.stack(
+        [K[0, 0] * p[:, 0] / p[:, 2] + K[0, 2], K[1, 1] * p[:, 1] / p[:, 2] + K[1, 2]], 1
+    )
 
 
 def _behind_surface(p: np.ndarray, depth, K, mask, margin: float) -> np.ndarray:
@@ -184,7 +192,9 @@ def plausibility(
     inside &= height_above(plane_C, seg) > config.above_table
     through = bool(inside.any())
     if not through:
-        reasons.append("the thumb-index segment does not pass through the object (tips on one side)")
+        reasons.append(
+            "the thumb-index segment does not pass through the object (tips on one side)"
+        )
     H = points_C["hand_frame"]
     hand_in_object = bool(_behind_surface(H[None], depth, K, object_mask, config.behind)[0])
     hand_above = float(height_above(plane_C, H)) > 0

@@ -32,7 +32,8 @@ class CropConfig:
     margin: float = 0.2
     """Margin around the mask's bounding box, as a fraction of its larger side."""
     min_side: int = 96
-    """Smallest crop side in frame pixels (tiny objects are not blown up beyond this)."""
+    """Smallest crop side in frame pixels of an image 640 pixels wide, scaled with the
+    image's width (tiny objects are not blown up beyond this)."""
 
 
 @dataclass
@@ -73,7 +74,7 @@ def crop_transform(mask: np.ndarray, config: CropConfig) -> np.ndarray:
     rows, cols = np.nonzero(mask)
     r0, r1, c0, c1 = rows.min(), rows.max(), cols.min(), cols.max()
     side = max(r1 - r0 + 1, c1 - c0 + 1)
-    side = max(side * (1 + 2 * config.margin), config.min_side)
+    side = max(side * (1 + 2 * config.margin), config.min_side * mask.shape[1] / 640)
     cu, cv = (c0 + c1) / 2, (r0 + r1) / 2
     s = config.size / side
     # Pixel centres: crop pixel j covers frame u = cu + (j + 0.5 - S/2) / s - 0.5.

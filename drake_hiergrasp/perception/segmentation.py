@@ -111,7 +111,9 @@ class Target:
         if self.roi is not None:
             u0, v0, u1, v1 = (int(round(float(x))) for x in self.roi)
             if not (u1 > u0 and v1 > v0):
-                raise FrameError(f"target box {self.roi} is empty: give u0,v0,u1,v1 with u1>u0, v1>v0")
+                raise FrameError(
+                    f"target box {self.roi} is empty: give u0,v0,u1,v1 with u1>u0, v1>v0"
+                )
             u0, u1 = max(u0, 0), min(u1, w)
             v0, v1 = max(v0, 0), min(v1, h)
             if u1 <= u0 or v1 <= v0:
@@ -185,11 +187,16 @@ def candidate_planes(frame: RgbdFrame, config: SegmentationConfig) -> list[np.nd
         best_fraction = max(best_fraction, fraction)
         if fraction < config.min_plane_fraction:
             break
-        plane = np.asarray(plane, float)
-        plane /= np.linalg.norm(plane[:3])
+        plane = _refit(rest[np.asarray(inliers)])
         if plane[3] < 0:  # the camera (origin) must be on the positive side
             plane = -plane
-        if _table_like(plane, posed, up_in_C, config):
+        # A second fit of the same surface (a table is seldom flat to the millimetre, and
+        # a depth camera bends it a little) is not a new candidate.
+        same = any(
+            plane[:3] @ q[:3] > np.cos(np.radians(8)) and abs(plane[3] - q[3]) < 0.05
+            for q in planes
+        )
+        if not same and _table_like(plane, posed, up_in_C, config):
             planes.append(plane)
         rest = np.delete(rest, inliers, axis=0)
     if not planes:
@@ -200,6 +207,14 @@ def candidate_planes(frame: RgbdFrame, config: SegmentationConfig) -> list[np.nd
             "supporting surface (or lower min_plane_fraction)"
         )
     return planes
+
+
+def _refit(points: np.ndarray) -> np.ndarray:
+    """The least-squares plane of RANSAC's inliers (the sample's plane is noisier, and
+    differs between resolutions)."""
+    c = points.mean(0)
+    n = np.linalg.svd(points - c, full_matrices=False)[2][2]
+    return np.array([*n, -n @ c])
 
 
 def _table_like(plane, posed: bool, up_in_C: np.ndarray, config: SegmentationConfig) -> bool:
@@ -278,7 +293,12 @@ def _regions(
         at_border = x == 0 or y == 0 or x + bw == w or y + bh == h
         if at_border and config.drop_border_regions:
             continue
-        x0, y0, x1, y1 = max(x - pad, 0), max(y - pad, 0), min(x + bw + pad, w), min(y + bh + pad, h)
+        x0, y0, x1, y1 = (
+            max(x - pad, 0),
+            max(y - pad, 0),
+            min(x + bw + pad, w),
+            min(y + bh + pad, h),
+        )
         blob = labels[y0:y1, x0:x1] == i
         ring = (cv2.dilate(blob.astype(np.uint8), ring_kernel) > 0) & ~blob
         ring &= valid[y0:y1, x0:x1] & ~above[y0:y1, x0:x1]
@@ -340,7 +360,8 @@ def segment_object(
             # The target must stand on the plane: pixels above it, and ringed objects
             # (the regions) on it count for the plane too.
             score = -1.0 if obj is None else float(obj.sum())
-        if score > best_score:
+        # Larger planes come first; a later one must do clearly better to replace them.
+        if best is None or score > 1.2 * best_score:
             best, best_score, best_obj = view, score, obj
     view = best
     dilation = max(1, int(round(config.dilation * s)))
