@@ -180,6 +180,32 @@ def dataset_build(small: bool, out: Path | None, seed: int, force: bool) -> None
     )
 
 
+@cli.group()
+def demos() -> None:
+    """Real demonstrations: your RGB-D frames and grasps as dataset records."""
+
+
+@demos.command("import")
+@click.argument("folders", nargs=-1, required=True, type=click.Path(path_type=Path))
+@click.option(
+    "--out", type=click.Path(path_type=Path), required=True, help="Dataset file to write (.h5)."
+)
+@force_option
+def demos_import(folders: tuple[Path, ...], out: Path, force: bool) -> None:
+    """Turn demonstration folders into a dataset file that 'hiergrasp train --also' mixes
+    with rendered records. Each folder holds color.png, depth.npy (metres), intrinsics.json
+    and grasp.json: object_type, object_name and either points_C (hand_frame, thumb_tip and
+    index_tip in the camera frame, m) or object (shape, size, X_CO: its pose in the camera
+    frame), which the dataset's grasp rule turns into a grasp; an optional mask.png marks
+    the object. R2's inverse kinematics solves the hand for every demonstration."""
+    from drake_hiergrasp.dataset.demos import import_demos
+
+    path, skipped = import_demos(list(folders), out, overwrite=force)
+    for line in skipped:
+        click.echo(f"left out: {line}", err=True)
+    click.echo(f"wrote {len(folders) - len(skipped)} demonstrations to {path}")
+
+
 @dataset.command("inspect")
 @click.argument("path", type=click.Path(path_type=Path), default=DEFAULT_DATASET)
 @click.option(
@@ -238,6 +264,14 @@ def dataset_inspect(path: Path, out: Path | None, force: bool) -> None:
     "--out", type=click.Path(path_type=Path), required=True, help="Model file to write (.npz)."
 )
 @click.option("--force", is_flag=True, help="Replace an existing model file.")
+@click.option(
+    "--also",
+    "also",
+    type=click.Path(path_type=Path),
+    multiple=True,
+    help="Another dataset whose records of this type join the training set (for example "
+    "real demonstrations from 'hiergrasp demos import').",
+)
 def train(
     dataset_path: Path,
     grasp_type: str,
@@ -248,6 +282,7 @@ def train(
     exclude: str | None,
     out: Path,
     force: bool,
+    also: tuple[Path, ...] = (),
 ) -> None:
     """Learn hierarchical features and grasp offsets from the single-object records of
     one grasp type."""
@@ -266,6 +301,9 @@ def train(
     with GraspDataset.open(dataset_path) as ds:
         idx = ds.select(grasp_type=grasp_type, split="single", exclude_object=exclude)
         records = [ds[i] for i in idx]
+    for extra in also:
+        with GraspDataset.open(extra) as ds:
+            records += [ds[i] for i in ds.select(grasp_type=grasp_type, split="single")]
     learner = FeatureLearner(net, FeatureConfig(locate_at=locate_at))
     model = learner.learn(
         records, method, progress=lambda r: tqdm(r, desc="perceiving", unit="record")

@@ -233,3 +233,44 @@ def evaluate_target(
         except FrameError:
             pass
     return res
+
+
+def write_pose_demos(targets: list[RealTarget], root: Path, out: Path) -> list[Path]:
+    """Demonstration folders (``dataset/demos.py``'s format) for the targets that have an
+    estimated pose: the frame's files, the target's mask and a grasp.json with the posed
+    box or cylinder (its axis the model axis nearest the table's normal). For a temporary
+    folder: the frames' licences forbid copying them into the repository."""
+    import shutil
+
+    from drake_hiergrasp.perception.segmentation import segment_object
+
+    out.mkdir(parents=True, exist_ok=True)
+    folders = []
+    for k, t in enumerate(t for t in targets if t.X_CO is not None and t.extents is not None):
+        src = Path(root) / t.source / t.frame
+        d = out / f"{k:03d}_{t.source}_{t.frame}"
+        d.mkdir(exist_ok=True)
+        for name in ("color.png", "depth.npy", "intrinsics.json"):
+            shutil.copyfile(src / name, d / name)
+        cv2.imwrite(str(d / "mask.png"), t.mask.astype(np.uint8) * 255)
+        X = np.array(t.X_CO, float)
+        ext = [float(e) for e in t.extents]
+        if t.object_type == "cylinder":
+            up = segment_object(read_real_frame(src), target=t.target()).up_C
+            a = int(np.argmax(np.abs(X[:3, :3].T @ up)))
+            b, c = [i for i in range(3) if i != a]
+            R = X[:3, :3][:, [b, c, a]]
+            if np.linalg.det(R) < 0:
+                R[:, 0] = -R[:, 0]
+            X[:3, :3] = R
+            size = [min(ext[b], ext[c]), ext[a]]
+        else:
+            size = ext
+        grasp = {
+            "object_type": t.object_type,
+            "object_name": t.name,
+            "object": {"shape": t.object_type, "size": size, "X_CO": X.tolist()},
+        }
+        (d / "grasp.json").write_text(json.dumps(grasp, indent=1) + "\n")
+        folders.append(d)
+    return folders

@@ -90,9 +90,7 @@ def _picture(path: Path, frame, rows: list[dict]) -> None:
             color="lime" if r["plausible"] else "magenta",
             lw=2,
         )
-    ax.set_title(
-        f"{path.stem}: thumb red, index cyan, hand yellow; green = plausible", fontsize=9
-    )
+    ax.set_title(f"{path.stem}: thumb red, index cyan, hand yellow; green = plausible", fontsize=9)
     fig.tight_layout()
     fig.savefig(path, dpi=80)
     plt.close(fig)
@@ -104,6 +102,12 @@ def main() -> None:
     p.add_argument("--models-dir", type=Path, default=None, help="cuboid.npz + cylinder.npz")
     p.add_argument("--stem", default="real_frames", help="results file name")
     p.add_argument("--no-pictures", action="store_true")
+    p.add_argument(
+        "--with-real-demos",
+        action="store_true",
+        help="also learn from the posed deepim_demo targets as real demonstrations "
+        "('hiergrasp demos import'); deepim_demo is then left out of the evaluation",
+    )
     args = p.parse_args()
     import torch
 
@@ -115,6 +119,24 @@ def main() -> None:
     torch.set_num_threads(2)
     net = make_backbone(args.backbone)
     t0 = time.perf_counter()
+    marked = json.loads(MARKED.read_text())["frames"] if MARKED.is_file() else {}
+    targets = real_targets(args.data, marked)
+    real = []
+    if args.with_real_demos:
+        import tempfile
+
+        from drake_hiergrasp.dataset.demos import import_demos
+        from drake_hiergrasp.real_frames import write_pose_demos
+
+        tmp = Path(tempfile.mkdtemp(prefix="real_demos_"))
+        folders = write_pose_demos(
+            [t for t in targets if t.source == "deepim_demo"], args.data, tmp
+        )
+        path, skipped = import_demos(folders, tmp / "real_demos.h5")
+        print(f"{len(folders) - len(skipped)} real demonstrations ({len(skipped)} unreachable)")
+        with GraspDataset.open(path) as ds:
+            real = [ds[i] for i in range(len(ds))]
+        targets = [t for t in targets if t.source != "deepim_demo"]
     models = {}
     for t in GRASP_TYPES:
         if args.models_dir is not None:
@@ -122,11 +144,10 @@ def main() -> None:
             continue
         with GraspDataset.open(args.dataset) as ds:
             records = [ds[i] for i in ds.select(grasp_type=t, split="single")]
+        records += [r for r in real if r.object_type == t]
         print(f"learning the {t} model from {len(records)} records ...", flush=True)
         models[t] = FeatureLearner(net, FeatureConfig(locate_at=args.locate_at)).learn(records)
     learn_s = time.perf_counter() - t0
-    marked = json.loads(MARKED.read_text())["frames"] if MARKED.is_file() else {}
-    targets = real_targets(args.data, marked)
     by_frame: dict[str, list] = {}
     for t in targets:
         by_frame.setdefault(f"{t.source}/{t.frame}", []).append(t)
@@ -195,6 +216,7 @@ def main() -> None:
             "max": float(np.max(shifts)) if shifts else None,
             "n": len(shifts),
         },
+        "real_demonstrations": len(real),
         "dev_sources": list(DEV_SOURCES),
         "held_out_sources": list(HELD_OUT),
         "learning_s": learn_s,
@@ -215,7 +237,9 @@ def main() -> None:
             f"| {s} | {'yes' if s in HELD_OUT else 'no'} | {_rate(sel['cuboid'])} | "
             f"{_rate(sel['cylinder'])} |"
         )
-    lines.append(f"| **all** | | **{_rate(by_type['cuboid'])}** | **{_rate(by_type['cylinder'])}** |")
+    lines.append(
+        f"| **all** | | **{_rate(by_type['cuboid'])}** | **{_rate(by_type['cylinder'])}** |"
+    )
     ho = {t: [r for r in by_type[t] if r["held_out"]] for t in GRASP_TYPES}
     lines.append(f"| held out only | | {_rate(ho['cuboid'])} | {_rate(ho['cylinder'])} |")
     me = result["mean_tip_error_cm"]
@@ -245,14 +269,19 @@ def main() -> None:
         "|---|---|---|---|---|",
     ]
     for r in rows:
-        why = r.get("crashed") or r.get("reason") or "; ".join(
-            r.get("plausibility", {}).get("reasons", [])
+        why = (
+            r.get("crashed")
+            or r.get("reason")
+            or "; ".join(r.get("plausibility", {}).get("reasons", []))
         )
         err = r.get("tip_error_cm")
         if err:
-            why = (why + "; " if why else "") + "tip errors " + ", ".join(
-                f"{v:.1f}" for v in err.values()
-            ) + " cm"
+            why = (
+                (why + "; " if why else "")
+                + "tip errors "
+                + ", ".join(f"{v:.1f}" for v in err.values())
+                + " cm"
+            )
         lines.append(
             f"| {r['key']} | {r['object_type']} | {'yes' if r['grasp'] else 'no'} | "
             f"{'yes' if r['plausible'] else 'no'} | {why} |"
