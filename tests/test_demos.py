@@ -63,9 +63,7 @@ def test_import_round_trip(posed, tmp_path, capsys):
         assert len(r.q) == len(r.joint_names) and np.isfinite(r.q).all()
     # Given points are kept as given; the hand posture comes from R2's solved hand.
     assert np.allclose(records[2].p_CT, gt["thumb_tip"]) and np.allclose(records[2].p_CH, hand)
-    assert np.isfinite(
-        records[2].X_CF["left_palm"] if "left_palm" in records[2].X_CF else records[2].q
-    ).all()
+    assert np.isfinite(records[2].q).all()
     # Nothing is overwritten without --force.
     assert main(["demos", "import", str(pts), "--out", str(out)]) == 2
 
