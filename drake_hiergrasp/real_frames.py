@@ -274,3 +274,124 @@ def write_pose_demos(targets: list[RealTarget], root: Path, out: Path) -> list[P
         (d / "grasp.json").write_text(json.dumps(grasp, indent=1) + "\n")
         folders.append(d)
     return folders
+
+
+DEV_SOURCES = ("graspnet6dof_demo", "m2t2_real")
+"""The sources anything may be tuned on; the others are held out."""
+HELD_OUT = ("deepim_demo", "uoc_demo", "osd_uoais")
+
+
+def run_benchmark(
+    targets: list[RealTarget], models: dict, backbone, root: Path, pictures: Path | None = None
+) -> list[dict]:
+    """Evaluates every target (one row each, ``TargetResult`` fields plus ``held_out``);
+    with ``pictures``, one PNG per frame with its grasps drawn. A target whose evaluation
+    raises is recorded as a crash, with the exception, not skipped."""
+    import traceback
+
+    from tqdm import tqdm
+
+    by_frame: dict[str, list[RealTarget]] = {}
+    for t in targets:
+        by_frame.setdefault(f"{t.source}/{t.frame}", []).append(t)
+    rows = []
+    for key, ts in tqdm(by_frame.items(), desc="real frames", unit="frame"):
+        frame = read_real_frame(Path(root) / key)
+        frame_rows = []
+        for t in ts:
+            try:
+                big = frame.depth.shape[1] >= 1280
+                r = evaluate_target(t, frame, models, backbone, resolution_check=big).__dict__
+            except Exception as e:  # a crash is a result to report, not to hide
+                r = TargetResult(t.key, t.source, t.object_type).__dict__
+                r["crashed"] = f"{type(e).__name__}: {e}"
+                traceback.print_exc()
+            r["held_out"] = t.source in HELD_OUT
+            frame_rows.append(r)
+        rows.extend(frame_rows)
+        if pictures is not None:
+            pictures.mkdir(parents=True, exist_ok=True)
+            draw_frame(pictures / f"{key.replace('/', '_')}.png", frame, frame_rows)
+    return rows
+
+
+def summarize(rows: list[dict]) -> dict:
+    """The benchmark's figures: plausible fractions overall (``plausible.<type>``), held
+    out, per source; tip errors where poses exist; grasps below the table; crashes; how
+    often the conv-5 scores chose the right type; the half-resolution shifts."""
+
+    def rate(sel):
+        return float(np.mean([r["plausible"] for r in sel])) if sel else float("nan")
+
+    by_type = {t: [r for r in rows if r["object_type"] == t] for t in GRASP_TYPES}
+    sources = sorted({r["source"] for r in rows})
+    errs = [r["tip_error_cm"] for r in rows if r.get("tip_error_cm")]
+    typed = [r for r in rows if r.get("chosen_type")]
+    shifts = [r["resolution_shift_cm"] for r in rows if r.get("resolution_shift_cm") is not None]
+    return {
+        "plausible": {t: rate(by_type[t]) for t in GRASP_TYPES},
+        "plausible_held_out": {
+            t: rate([r for r in by_type[t] if r["held_out"]]) for t in GRASP_TYPES
+        },
+        "per_source": {
+            s: {
+                t: {
+                    "targets": len([r for r in by_type[t] if r["source"] == s]),
+                    "plausible": rate([r for r in by_type[t] if r["source"] == s]),
+                    "grasps": sum(r["grasp"] for r in by_type[t] if r["source"] == s),
+                }
+                for t in GRASP_TYPES
+            }
+            for s in sources
+        },
+        "mean_tip_error_cm": float(np.mean([np.mean(list(e.values())) for e in errs]))
+        if errs
+        else None,
+        "posed_targets": len([r for r in rows if r["source"] == "deepim_demo"]),
+        "posed_with_grasp": len(errs),
+        "below_table": sum(bool(r.get("below_table")) for r in rows),
+        "crashes": sum(bool(r.get("crashed")) for r in rows),
+        "type_choice_correct": float(np.mean([r["chosen_type"] == r["object_type"] for r in typed]))
+        if typed
+        else None,
+        "resolution_shift_cm": {
+            "median": float(np.median(shifts)) if shifts else None,
+            "max": float(np.max(shifts)) if shifts else None,
+            "n": len(shifts),
+        },
+        "dev_sources": list(DEV_SOURCES),
+        "held_out_sources": list(HELD_OUT),
+        "targets": rows,
+    }
+
+
+def draw_frame(path: Path, frame: RgbdFrame, rows: list[dict]) -> Path:
+    """The frame with each grasp's thumb (red), index (cyan) and hand (yellow) drawn, the
+    thumb-index segment green when plausible, magenta when not."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    K = frame.K
+    fig, ax = plt.subplots(figsize=(8, 8 * frame.color.shape[0] / frame.color.shape[1]))
+    ax.imshow(frame.color)
+    ax.set_axis_off()
+    colors = {"hand_frame": "yellow", "thumb_tip": "red", "index_tip": "cyan"}
+    for r in rows:
+        if not r["grasp"]:
+            continue
+        uv = {}
+        for k, p in r["points_C"].items():
+            p = np.asarray(p)
+            uv[k] = (K[0, 0] * p[0] / p[2] + K[0, 2], K[1, 1] * p[1] / p[2] + K[1, 2])
+            ax.plot(*uv[k], "o", color=colors[k], ms=6, mec="k")
+        (u0, v0), (u1, v1) = uv["thumb_tip"], uv["index_tip"]
+        ax.plot([u0, u1], [v0, v1], "-", color="lime" if r["plausible"] else "magenta", lw=2)
+    ax.set_title(
+        f"{Path(path).stem}: thumb red, index cyan, hand yellow; green = plausible", fontsize=9
+    )
+    fig.tight_layout()
+    fig.savefig(path, dpi=80)
+    plt.close(fig)
+    return Path(path)

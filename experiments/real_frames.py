@@ -25,27 +25,25 @@ import json
 import subprocess
 import sys
 import time
-import traceback
 from pathlib import Path
 
 import numpy as np
-from tqdm import tqdm
 
 sys.path.insert(0, __file__.rsplit("/", 1)[0])
 from _common import parser, write  # noqa: E402
 
 from drake_hiergrasp.real_frames import (  # noqa: E402
+    DEV_SOURCES,
     GRASP_TYPES,
-    evaluate_target,
-    read_real_frame,
+    HELD_OUT,
     real_targets,
+    run_benchmark,
+    summarize,
 )
 
 HERE = Path(__file__).resolve().parent
 DATA = HERE.parents[1] / "shared" / "real_tabletop"
 MARKED = HERE / "real_frames_targets.json"
-DEV_SOURCES = ("graspnet6dof_demo", "m2t2_real")
-HELD_OUT = ("deepim_demo", "uoc_demo", "osd_uoais")
 
 
 def _commit() -> str:
@@ -62,38 +60,6 @@ def _rate(rows, key="plausible") -> str:
         return "-"
     k = sum(bool(r[key]) for r in rows)
     return f"{k}/{len(rows)} ({100 * k / len(rows):.0f} %)"
-
-
-def _picture(path: Path, frame, rows: list[dict]) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    K = frame.K
-    fig, ax = plt.subplots(figsize=(8, 8 * frame.color.shape[0] / frame.color.shape[1]))
-    ax.imshow(frame.color)
-    ax.set_axis_off()
-    colors = {"hand_frame": "yellow", "thumb_tip": "red", "index_tip": "cyan"}
-    for r in rows:
-        if not r["grasp"]:
-            continue
-        uv = {}
-        for k, p in r["points_C"].items():
-            p = np.asarray(p)
-            uv[k] = (K[0, 0] * p[0] / p[2] + K[0, 2], K[1, 1] * p[1] / p[2] + K[1, 2])
-            ax.plot(*uv[k], "o", color=colors[k], ms=6, mec="k")
-        ax.plot(
-            [uv["thumb_tip"][0], uv["index_tip"][0]],
-            [uv["thumb_tip"][1], uv["index_tip"][1]],
-            "-",
-            color="lime" if r["plausible"] else "magenta",
-            lw=2,
-        )
-    ax.set_title(f"{path.stem}: thumb red, index cyan, hand yellow; green = plausible", fontsize=9)
-    fig.tight_layout()
-    fig.savefig(path, dpi=80)
-    plt.close(fig)
 
 
 def main() -> None:
@@ -148,81 +114,18 @@ def main() -> None:
         print(f"learning the {t} model from {len(records)} records ...", flush=True)
         models[t] = FeatureLearner(net, FeatureConfig(locate_at=args.locate_at)).learn(records)
     learn_s = time.perf_counter() - t0
-    by_frame: dict[str, list] = {}
-    for t in targets:
-        by_frame.setdefault(f"{t.source}/{t.frame}", []).append(t)
-    rows = []
     t1 = time.perf_counter()
-    pictures = args.out / args.stem
-    for key, ts in tqdm(by_frame.items(), desc="real frames", unit="frame"):
-        frame = read_real_frame(args.data / key)
-        frame_rows = []
-        for t in ts:
-            try:
-                r = evaluate_target(
-                    t, frame, models, net, resolution_check=frame.depth.shape[1] >= 1280
-                ).__dict__
-            except Exception as e:  # a crash is a result to report, not to hide
-                r = {"key": t.key, "source": t.source, "object_type": t.object_type}
-                r |= {"grasp": False, "plausible": False, "reason": "", "below_table": False}
-                r["crashed"] = f"{type(e).__name__}: {e}"
-                traceback.print_exc()
-            r["held_out"] = t.source in HELD_OUT
-            frame_rows.append(r)
-        rows.extend(frame_rows)
-        if not args.no_pictures:
-            pictures.mkdir(parents=True, exist_ok=True)
-            _picture(pictures / f"{key.replace('/', '_')}.png", frame, frame_rows)
+    pictures = None if args.no_pictures else args.out / args.stem
+    rows = run_benchmark(targets, models, net, args.data, pictures)
     eval_s = time.perf_counter() - t1
-
-    def rate(sel):
-        return float(np.mean([r["plausible"] for r in sel])) if sel else float("nan")
-
+    result = {"commit": _commit()} | summarize(rows)
+    result |= {"real_demonstrations": len(real), "learning_s": learn_s, "evaluation_s": eval_s}
     by_type = {t: [r for r in rows if r["object_type"] == t] for t in GRASP_TYPES}
     sources = sorted({r["source"] for r in rows})
     errs = [r["tip_error_cm"] for r in rows if r.get("tip_error_cm")]
     posed = [r for r in rows if r["source"] == "deepim_demo"]
     typed = [r for r in rows if r.get("chosen_type")]
     shifts = [r["resolution_shift_cm"] for r in rows if r.get("resolution_shift_cm") is not None]
-    result = {
-        "commit": _commit(),
-        "plausible": {t: rate(by_type[t]) for t in GRASP_TYPES},
-        "plausible_held_out": {
-            t: rate([r for r in by_type[t] if r["held_out"]]) for t in GRASP_TYPES
-        },
-        "per_source": {
-            s: {
-                t: {
-                    "targets": len([r for r in by_type[t] if r["source"] == s]),
-                    "plausible": rate([r for r in by_type[t] if r["source"] == s]),
-                    "grasps": sum(r["grasp"] for r in by_type[t] if r["source"] == s),
-                }
-                for t in GRASP_TYPES
-            }
-            for s in sources
-        },
-        "mean_tip_error_cm": float(np.mean([np.mean(list(e.values())) for e in errs]))
-        if errs
-        else None,
-        "posed_targets": len(posed),
-        "posed_with_grasp": len(errs),
-        "below_table": sum(bool(r.get("below_table")) for r in rows),
-        "crashes": sum(bool(r.get("crashed")) for r in rows),
-        "type_choice_correct": float(np.mean([r["chosen_type"] == r["object_type"] for r in typed]))
-        if typed
-        else None,
-        "resolution_shift_cm": {
-            "median": float(np.median(shifts)) if shifts else None,
-            "max": float(np.max(shifts)) if shifts else None,
-            "n": len(shifts),
-        },
-        "real_demonstrations": len(real),
-        "dev_sources": list(DEV_SOURCES),
-        "held_out_sources": list(HELD_OUT),
-        "learning_s": learn_s,
-        "evaluation_s": eval_s,
-        "targets": rows,
-    }
     lines = [
         f"Real-frame benchmark (commit {result['commit']}): hier-feat models learned on our "
         "renders, each target given by its mask or box and grasped with the model of its type. "
