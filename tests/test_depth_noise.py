@@ -114,15 +114,18 @@ def test_dark_surfaces_lose_depth():
     assert missing[:, W // 2 :].mean() == 0.0
 
 
-def test_saturated_pixels_and_random_holes():
+def test_highlights_and_random_holes():
     color = gray(100)
-    color[:50, :50] = 255
+    color[100:120, 100:120] = 255  # a small highlight on a grey surface
+    color[:, 400:] = 255  # a white surface
     out = apply_depth_noise(
         plane(0.8), color, K, np.random.default_rng(4), only(bright_dropout_probability=0.5)
     )
     missing = ~np.isfinite(out)
-    assert missing[:50, :50].mean() == pytest.approx(0.5, abs=0.15)
-    assert missing[50:, :].sum() == 0 and missing[:, 50:].sum() == 0
+    assert missing[100:120, 100:120].mean() == pytest.approx(0.5, abs=0.2)
+    assert not missing[:, 440:].any()  # a white surface loses depth only along its border
+    missing[100:120, 100:120] = False
+    assert missing[:, :390].sum() == 0
     holes = only(holes=[3, 3], hole_radius_px=[4.0, 4.0])
     out = apply_depth_noise(plane(0.8), None, K, np.random.default_rng(5), holes)
     n = int((~np.isfinite(out)).sum())

@@ -7,6 +7,13 @@ given a demonstrated grasp solved by IK (``demonstration.py``). Then cluttered s
 target cylinder or cuboid among 3-6 distractors, some touching it or standing in front of
 it) and scenes of the novel objects. Everything is drawn from one seed: the same seed gives
 identical arrays.
+
+To make the renders look like real frames (DESIGN.md, "Real frames"), by default each scene
+also gets a camera drawn at another distance, tilt and focal length (``camera``), a table
+texture and background colour, exposure jitter on the colour image (``appearance``), a
+depth sensor's faults on the depth image (``depth_noise``), and objects whose faces carry
+varied art (``object_textures``). Each is switchable on its own, for ablations; with all of
+them off the generator draws exactly the scenes it drew before they existed.
 """
 
 from __future__ import annotations
@@ -23,6 +30,14 @@ from drake_hiergrasp.dataset.demonstration import (
     GraspRule,
     grasp_targets,
 )
+from drake_hiergrasp.dataset.realism import (
+    AppearanceRanges,
+    CameraRanges,
+    apply_exposure,
+    hide_from_cameras,
+    sample_background,
+    sample_camera,
+)
 from drake_hiergrasp.dataset.store import DatasetWriter, GraspRecord
 from drake_hiergrasp.robot.r2 import HAND_FRAME, INDEX_TIP, THUMB_TIP
 from drake_hiergrasp.scene.build import (
@@ -30,10 +45,13 @@ from drake_hiergrasp.scene.build import (
     build_scene,
     camera_pose_in_world,
     object_pose_on_table,
+    table_top_height,
 )
 from drake_hiergrasp.scene.objects import SceneError, load_object_set
 from drake_hiergrasp.scene.scenario import PlacedObject, Scenario, load_scenario
-from drake_hiergrasp.sensing.rgbd import add_rgbd_sensor, read_frame
+from drake_hiergrasp.scene.textures import STYLES
+from drake_hiergrasp.sensing.depth_noise import DepthNoiseConfig, apply_depth_noise
+from drake_hiergrasp.sensing.rgbd import RgbdFrame, add_rgbd_sensor, read_frame
 
 SPLITS = ("single", "clutter", "novel")
 MIN_OBJECT_PIXELS = 400
@@ -81,6 +99,17 @@ class DatasetConfig:
     rule: GraspRule = field(default_factory=GraspRule)
     max_pose_tries: int = 25
     """Poses drawn per record before giving up (unreachable, invisible or colliding)."""
+    camera: CameraRanges = field(default_factory=CameraRanges)
+    """Per-scene camera pose and intrinsics (``camera.enabled = False``: R2's head camera)."""
+    appearance: AppearanceRanges = field(default_factory=AppearanceRanges)
+    """Per-scene table texture, background colour and colour exposure (each switchable)."""
+    depth_noise: DepthNoiseConfig = field(default_factory=DepthNoiseConfig)
+    """Sensor faults applied to the rendered depth (``depth_noise.enabled = False``: the
+    exact rendered depth). The record stores the faulty depth."""
+    object_textures: str = "varied"
+    """Texture style of the targets and distractors: "varied" (photographs and mixed label
+    kinds, no shared lid) or "labels" (the original procedural labels, every lid the same
+    disc), overriding the object sets' own style."""
 
 
 def small_config(seed: int = 2017) -> DatasetConfig:
@@ -173,6 +202,12 @@ class DatasetGenerator:
         self.novel = load_object_set("novel")
         self.distractors = load_object_set("distractors")
         self.X_WC = camera_pose_in_world(self.base.r2)
+        """The head camera's optical frame (the parent frame of drawn cameras)."""
+        self.table_top_z = table_top_height(self.base)
+        if config.object_textures not in STYLES:
+            raise SceneError(
+                f"dataset object_textures '{config.object_textures}' must be one of {STYLES}"
+            )
         self.warm: dict = {}
         self.first_try = []  # per IK problem: solved on its first attempt?
 
@@ -194,9 +229,9 @@ class DatasetGenerator:
             upright=upright,
         )
 
-    def _clutter(self, rng, target: PlacedObject, target_spec) -> list[PlacedObject]:
+    def _clutter(self, rng, target: PlacedObject, target_spec, X_WC) -> list[PlacedObject]:
         """3-6 distractors around the target: one may touch it, one may stand in front of
-        it (between it and the camera); none blocks the side the hand grasps from."""
+        it (between it and the camera at X_WC); none blocks the side the hand grasps from."""
         lo, hi = self.config.distractors
         n = int(rng.integers(lo, hi + 1))
         names = list(self.distractors)
@@ -204,9 +239,9 @@ class DatasetGenerator:
         footprints = [(target_spec, X_WT)]
         r_t = float(np.max(target_spec.half_extents()[:2]))
         # Directions (angles in the table plane) as seen from the camera.
-        right = self.X_WC.rotation().matrix()[:2, 0]
+        right = X_WC.rotation().matrix()[:2, 0]
         hand_side = np.arctan2(*(right if target_spec.grasp_type == "cylinder" else -right)[::-1])
-        toward_camera = np.arctan2(*(self.X_WC.translation()[:2] - target.xy)[::-1])
+        toward_camera = np.arctan2(*(X_WC.translation()[:2] - target.xy)[::-1])
         table = self.base.table
         lo_xy = np.array(table.center_xy) - np.array(table.size[:2]) / 2 + 0.05
         hi_xy = np.array(table.center_xy) + np.array(table.size[:2]) / 2 - 0.05
@@ -251,14 +286,32 @@ class DatasetGenerator:
         specs = self.novel if job.split == "novel" else self.training
         spec = specs[job.target]
         last_error = "no pose tried"
-        for attempt in range(self.config.max_pose_tries):
+        cfg = self.config
+        for attempt in range(cfg.max_pose_tries):
             target = self._resting_pose(rng, spec)
-            others = self._clutter(rng, target, spec) if job.split == "clutter" else []
+            camera, X_WC = self.base.camera, self.X_WC
+            if cfg.camera.enabled:
+                aim = object_pose_on_table(spec, target, self.table_top_z).translation()
+                camera, X_WC = sample_camera(rng, cfg.camera, camera, self.X_WC, aim)
+            others = self._clutter(rng, target, spec, X_WC) if job.split == "clutter" else []
+            lights = sample_lights(rng, cfg.lighting)
+            table = self.base.table
+            if cfg.appearance.table_textures:
+                kinds = cfg.appearance.table_textures
+                table = dataclasses.replace(
+                    table,
+                    texture=str(kinds[int(rng.integers(len(kinds)))]),
+                    texture_seed=int(rng.integers(max(1, cfg.appearance.table_texture_variants))),
+                )
+            background = sample_background(rng) if cfg.appearance.background else []
             scenario = dataclasses.replace(
                 self.base,
                 object_set="",
                 objects=[target] + others,
-                lights=sample_lights(rng, self.config.lighting),
+                lights=lights,
+                camera=camera,
+                table=table,
+                background=background or self.base.background,
                 seed=int(np.random.SeedSequence(job.seed).generate_state(1)[0]),
             )
             try:
@@ -275,7 +328,13 @@ class DatasetGenerator:
         )
 
     def _try_scene(self, job, scenario, spec, specs, rng, attempt) -> GraspRecord | None:
-        scene = build_scene(_with_object_sets(scenario, specs, self.distractors), weld_objects=True)
+        cfg = self.config
+        object_sets = _with_object_sets(
+            scenario, specs, self.distractors, texture_style=cfg.object_textures
+        )
+        scene = build_scene(object_sets, weld_objects=True)
+        if cfg.camera.enabled and cfg.camera.hide_robot:
+            hide_from_cameras(scene, scene.r2.model)
         sensor = add_rgbd_sensor(scene.builder, scene)
         diagram = scene.builder.Build()
         context = diagram.CreateDefaultContext()
@@ -286,6 +345,7 @@ class DatasetGenerator:
         # Wholly in view: enough pixels, none on the image border.
         if seen.sum() < MIN_OBJECT_PIXELS or seen[[0, -1], :].any() or seen[:, [0, -1]].any():
             return None
+        frame = self._sensor_faults(frame, job, attempt)
         X_WO = scene.X_WO_initial[spec.name]
         targets = grasp_targets(spec, X_WO, frame.X_WC, scene.table_top_z, self.config.rule)
         solver = DemonstrationSolver(
@@ -342,14 +402,34 @@ class DatasetGenerator:
             demo_min_distance=demo.min_distance,
         )
 
+    def _sensor_faults(self, frame: RgbdFrame, job: _Job, attempt: int) -> RgbdFrame:
+        """The frame as a real camera would give it: exposure on the colour, faults on the
+        depth. Drawn from their own generator, so switching them leaves the scenes alone."""
+        cfg = self.config
+        if not (cfg.appearance.exposure or cfg.depth_noise.enabled):
+            return frame
+        rng = np.random.default_rng([*job.seed, attempt, 1])
+        depth = frame.depth
+        if cfg.depth_noise.enabled:
+            # Dark-surface dropouts follow the surface's albedo: the rendered colour, before
+            # the colour camera's exposure.
+            depth = apply_depth_noise(frame.depth, frame.color, frame.K, rng, cfg.depth_noise)
+        color = (
+            apply_exposure(frame.color, rng, cfg.appearance)
+            if cfg.appearance.exposure
+            else frame.color
+        )
+        return dataclasses.replace(frame, color=color, depth=depth)
+
 
 def _height(spec, upright: str) -> float:
     axis = {"+z": 2, "-z": 2, "+x": 0, "-x": 0, "+y": 1, "-y": 1}[upright]
     return 2 * float(spec.half_extents()[axis])
 
 
-def _with_object_sets(scenario: Scenario, *sets) -> Scenario:
-    """A scenario whose object set is the union of ``sets`` (written to a cache file)."""
+def _with_object_sets(scenario: Scenario, *sets, texture_style: str = "") -> Scenario:
+    """A scenario whose object set is the union of ``sets`` (written to a cache file), with
+    every object's texture style set to ``texture_style`` when it is given."""
     import yaml
 
     from drake_hiergrasp.paths import cache_dir
@@ -357,7 +437,14 @@ def _with_object_sets(scenario: Scenario, *sets) -> Scenario:
     merged = {}
     for s in sets:
         merged.update(s)
-    key = "_".join(sorted(merged))
+    if texture_style:
+        merged = {
+            n: dataclasses.replace(
+                spec, texture=dataclasses.replace(spec.texture, style=texture_style)
+            )
+            for n, spec in merged.items()
+        }
+    key = "_".join(sorted(merged)) + (f":{texture_style}" if texture_style else "")
     import hashlib
 
     path = cache_dir("object_sets") / (hashlib.sha256(key.encode()).hexdigest()[:16] + ".yaml")

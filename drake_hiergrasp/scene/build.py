@@ -42,9 +42,9 @@ from drake_hiergrasp.robot.r2 import (
     add_r2,
     set_default_r2_positions,
 )
+from drake_hiergrasp.scene.appearance import table_texture
 from drake_hiergrasp.scene.objects import ObjectSpec, SceneError, add_object, load_object_set
 from drake_hiergrasp.scene.scenario import UPRIGHT_AXES, PlacedObject, Scenario, TableConfig
-from drake_hiergrasp.scene.textures import wood_texture
 
 RENDERER = "vtk"
 
@@ -83,7 +83,7 @@ def table_top_height(scenario: Scenario) -> float:
 
 
 def add_table(plant: MultibodyPlant, table: TableConfig, top_z: float) -> None:
-    """A rigid box welded to the world, its top at ``top_z``, wood-textured for cameras."""
+    """A rigid box welded to the world, its top at ``top_z``, textured for cameras."""
     if len(table.size) != 3 or min(table.size) <= 0:
         raise SceneError(f"table.size must be 3 positive lengths (m), got {table.size}")
     if len(table.center_xy) != 2:
@@ -109,7 +109,11 @@ def add_table(plant: MultibodyPlant, table: TableConfig, top_z: float) -> None:
     gi.set_illustration_properties(MakePhongIllustrationProperties([*table.color, 1.0]))
     perception = PerceptionProperties()
     perception.AddProperty("phong", "diffuse", Rgba(1, 1, 1, 1))
-    perception.AddProperty("phong", "diffuse_map", str(wood_texture()))
+    try:
+        png = table_texture(table.texture, table.texture_seed)
+    except ValueError as e:
+        raise SceneError(f"table.texture: {e}") from None
+    perception.AddProperty("phong", "diffuse_map", str(png))
     gi.set_perception_properties(perception)
     plant.RegisterVisualGeometry(body, gi)
     # Legs, visual only (the table is welded to the world).
@@ -181,9 +185,19 @@ def _check_on_table(name: str, spec: ObjectSpec, X_WO: RigidTransform, table: Ta
 
 
 def add_renderer(scene_graph: SceneGraph, scenario: Scenario) -> None:
-    """RenderEngineVtk (headless EGL, no display needed) with the scenario's lights."""
+    """RenderEngineVtk (headless EGL, no display needed) with the scenario's lights and
+    background colour."""
     if not scene_graph.HasRenderer(RENDERER):
         params = RenderEngineVtkParams(lights=list(scenario.lights))
+        if scenario.background:
+            if (
+                len(scenario.background) != 3
+                or not 0 <= min(scenario.background) <= max(scenario.background) <= 1
+            ):
+                raise SceneError(
+                    f"background must be 3 numbers in [0, 1] (RGB), got {scenario.background}"
+                )
+            params.default_clear_color = [float(c) for c in scenario.background]
         scene_graph.AddRenderer(RENDERER, MakeRenderEngineVtk(params))
 
 

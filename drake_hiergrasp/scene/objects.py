@@ -60,6 +60,10 @@ class TextureSpec:
     """Up to three RGB colours in [0, 1]: background, band, print."""
     text: str = ""
     """Brand text printed on the label (default: the object's name)."""
+    style: str = "varied"
+    """"varied": each face its own content (photographs and label kinds, see
+    ``scene.appearance``); "labels": the original procedural labels, every lid the same
+    disc (a texture shortcut for learned features, DESIGN.md "Real frames")."""
 
 
 @dataclass
@@ -121,6 +125,10 @@ def validate_object(spec: ObjectSpec, where: str = "object") -> None:
         raise SceneError(f"{w}: friction {spec.friction} is out of range (0.05 .. 2)")
     if spec.grasp_type not in ("cuboid", "cylinder", "distractor"):
         raise SceneError(f"{w}: category '{spec.category}' must be cuboid, cylinder or distractor")
+    if spec.texture.style not in textures.STYLES:
+        raise SceneError(
+            f"{w}: texture style '{spec.texture.style}' must be one of {textures.STYLES}"
+        )
     for c in spec.texture.colors:
         if len(c) != 3 or min(c) < 0 or max(c) > 1:
             raise SceneError(f"{w}: texture colour {c} must be 3 numbers in [0, 1]")
@@ -186,7 +194,7 @@ def _visual_shape(spec: ObjectSpec):
         return Mesh(
             str(
                 textures.textured_box_obj(
-                    spec.name, t.seed, tuple(spec.size), t.colors or None, t.text
+                    spec.name, t.seed, tuple(spec.size), t.colors or None, t.text, t.style
                 )
             )
         )
@@ -194,7 +202,13 @@ def _visual_shape(spec: ObjectSpec):
         return Mesh(
             str(
                 textures.textured_cylinder_obj(
-                    spec.name, t.seed, spec.size[0] / 2, spec.size[1], t.colors or None, t.text
+                    spec.name,
+                    t.seed,
+                    spec.size[0] / 2,
+                    spec.size[1],
+                    t.colors or None,
+                    t.text,
+                    style=t.style,
                 )
             )
         )

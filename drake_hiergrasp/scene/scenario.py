@@ -52,7 +52,12 @@ class TableConfig:
     """Vertical distance from the head camera down to the table top (m) (paper: 70 cm)."""
     friction: float = 0.8
     color: list[float] = field(default_factory=lambda: [0.78, 0.64, 0.47])
-    """Used by meshcat; the head camera sees a wood texture."""
+    """Used by meshcat; the head camera sees ``texture``."""
+    texture: str = "wood"
+    """What cameras see on the table top: wood, photo or plain
+    (``scene.appearance.table_texture``)."""
+    texture_seed: int = 0
+    """Variant of ``texture`` (wood with seed 0: the original light wood)."""
     working_area: list[float] = field(default_factory=lambda: [0.50, 0.66, 0.06, 0.34])
     """[x_min, x_max, y_min, y_max] (m): where R2's left hand can grasp objects and the
     head camera sees them."""
@@ -128,6 +133,9 @@ class Scenario:
     sensor's pose in that frame (identity by default)."""
     lights: list[LightParameter] = field(default_factory=default_lights)
     plant_config: MultibodyPlantConfig = field(default_factory=default_plant_config)
+    background: list[float] = field(default_factory=list)
+    """RGB in [0, 1] that cameras see where there is no geometry; empty: the renderer's
+    default (light blue). (The renderer is shared, so ``camera.background`` is not used.)"""
     seed: int = 0
     """Seed recorded with the scene (the dataset generator draws poses and lights from it)."""
 

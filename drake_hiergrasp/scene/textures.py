@@ -7,6 +7,9 @@ on the front; different art on the back and sides; a plain lid. Cuboids are OBJ 
 faces map to different cells of one texture atlas; cylinders wrap a label round the side.
 
 Everything is generated from (name, seed) and cached under ``cache_dir("objects")``.
+``style="varied"`` (the default) fills each face from ``scene.appearance.varied_face``
+instead: photographs and label kinds mixed, no shared lid pattern; ``style="labels"`` is the
+original look (every lid the same disc and ring).
 """
 
 from __future__ import annotations
@@ -24,6 +27,23 @@ CELL = 256  # pixels per atlas cell
 #   row 0: +x (back), -x (front), +y (left side)
 #   row 1: -y (right side), +z (top), -z (bottom)
 _BOX_CELLS = {"+x": (0, 0), "-x": (1, 0), "+y": (2, 0), "-y": (0, 1), "+z": (1, 1), "-z": (2, 1)}
+STYLES = ("varied", "labels")
+
+
+def _face_maker(style: str):
+    """The function drawing one face for ``style``: (rng, palette, text, w, h, kind) -> RGB."""
+    if style not in STYLES:
+        raise ValueError(f"texture style '{style}' is unknown; use one of {STYLES}")
+    if style == "labels":
+        return _label_face
+    from drake_hiergrasp.scene.appearance import varied_face
+
+    return varied_face
+
+
+def _style_key(style: str) -> tuple:
+    # The labels style keeps its original cache key, so existing caches stay valid.
+    return () if style == "labels" else (style,)
 
 
 def _rng(name: str, seed: int) -> np.random.Generator:
@@ -123,13 +143,16 @@ def textured_box_obj(
     size: tuple[float, float, float],
     colors: list[list[float]] | None = None,
     text: str = "",
+    style: str = "varied",
 ) -> Path:
     """A box of ``size`` (x, y, z metres, centred) as an OBJ with a per-face atlas texture.
 
     -x is the front face (brand label and barcode; it faces the robot at yaw 0), +x the
-    back, +-y the sides, +z the lid.
+    back, +-y the sides, +z the lid. ``style``: see the module docstring.
     """
-    folder = cache_dir("objects", _key("box", name, seed, tuple(size), colors, text, 3))
+    make_face = _face_maker(style)
+    key = _key("box", name, seed, tuple(size), colors, text, 3, *_style_key(style))
+    folder = cache_dir("objects", key)
     obj = folder / f"{name}.obj"
     if obj.exists():
         return obj
@@ -138,7 +161,7 @@ def textured_box_obj(
     atlas = np.zeros((2 * CELL, 3 * CELL, 3), np.uint8)
     kinds = {"-x": "front", "+x": "back", "+y": "side", "-y": "side", "+z": "top", "-z": "top"}
     for face, (col, row) in _BOX_CELLS.items():
-        atlas[row * CELL : (row + 1) * CELL, col * CELL : (col + 1) * CELL] = _label_face(
+        atlas[row * CELL : (row + 1) * CELL, col * CELL : (col + 1) * CELL] = make_face(
             rng, palette, text or name, CELL, CELL, kinds[face]
         )
     png = folder / f"{name}.png"
@@ -179,9 +202,13 @@ def textured_cylinder_obj(
     colors: list[list[float]] | None = None,
     text: str = "",
     segments: int = 48,
+    style: str = "varied",
 ) -> Path:
-    """A cylinder (axis +z, centred) as an OBJ: a label wrapped round the side, plain caps."""
-    folder = cache_dir("objects", _key("cyl", name, seed, radius, height, colors, text, 3))
+    """A cylinder (axis +z, centred) as an OBJ: a label wrapped round the side, art on the
+    caps. ``style``: see the module docstring."""
+    make_face = _face_maker(style)
+    key = _key("cyl", name, seed, radius, height, colors, text, 3, *_style_key(style))
+    folder = cache_dir("objects", key)
     obj = folder / f"{name}.obj"
     if obj.exists():
         return obj
@@ -192,12 +219,12 @@ def textured_cylinder_obj(
     # The label: front art on half of the circumference, back art on the other half.
     side = np.concatenate(
         [
-            _label_face(rng, palette, text or name, circumference_px // 2, side_h, "front"),
-            _label_face(rng, palette, text or name, circumference_px // 2, side_h, "back"),
+            make_face(rng, palette, text or name, circumference_px // 2, side_h, "front"),
+            make_face(rng, palette, text or name, circumference_px // 2, side_h, "back"),
         ],
         axis=1,
     )
-    cap = _label_face(rng, palette, "", CELL, CELL, "top")
+    cap = make_face(rng, palette, "", CELL, CELL, "top")
     cap_col = np.concatenate([cap, np.zeros_like(cap)], axis=0)  # 2 CELL tall
     atlas = np.concatenate([side, cap_col], axis=1)  # (2 CELL) x (5 CELL)
     png = folder / f"{name}.png"

@@ -12,7 +12,8 @@ in this order, each fault switchable by its config field:
    ``disparity_step_px`` over a baseline ``baseline`` at the frame's focal length, so depth
    comes in steps of ``z**2 * step / (fx * baseline)``;
 4. missing pixels: a ragged band along depth discontinuities, blobs on dark (low intensity)
-   and saturated (shiny) colour, a few random holes, and everything out of range.
+   surfaces and on specular highlights (small saturated spots), a few random holes, and
+   everything out of range.
 
 Missing pixels are NaN, as in ``RgbdFrame`` (``sensing.rgbd``); downstream code treats NaN and
 non-positive depth alike as invalid, so real frames that use 0 work too. Input pixels that are
@@ -68,10 +69,15 @@ class DepthNoiseConfig:
     """Colour intensity (mean of R, G, B in [0, 1]) below which a surface counts as dark."""
     dark_dropout_probability: float = 0.6
     """Chance that a dark pixel goes missing (in blobs of ``blob_px``)."""
-    bright_intensity: float = 0.98
-    """Colour intensity above which a pixel counts as saturated (a specular highlight)."""
+    bright_intensity: float = 0.95
+    """Colour intensity above which a pixel may be a specular highlight."""
+    highlight_contrast: float = 0.1
+    """A bright pixel is a highlight (not a white surface) when it is at least this much
+    brighter than the mean intensity around it (a Gaussian of ``highlight_scale_px``)."""
+    highlight_scale_px: float = 15.0
+    """Size (Gaussian sigma, px) of the surroundings a highlight is compared with."""
     bright_dropout_probability: float = 0.5
-    """Chance that a saturated pixel goes missing (in blobs of ``blob_px``)."""
+    """Chance that a highlight pixel goes missing (in blobs of ``blob_px``)."""
     blob_px: float = 2.0
     """Spatial scale (Gaussian sigma, px) of the dark/bright dropout blobs."""
     holes: list[int] = field(default_factory=lambda: [0, 6])
@@ -203,7 +209,13 @@ def apply_depth_noise(
         ):
             if p <= 0:
                 continue
-            region = intensity < threshold_i if is_dark else intensity > threshold_i
+            if is_dark:
+                region = intensity < threshold_i
+            else:
+                around = cv2.GaussianBlur(intensity, (0, 0), config.highlight_scale_px)
+                region = (intensity > threshold_i) & (
+                    intensity - around > config.highlight_contrast
+                )
             if region.any():
                 missing |= region & (_smooth_uniform((h, w), config.blob_px, rng) < p)
     n_lo, n_hi = config.holes
