@@ -37,6 +37,7 @@ from drake_hiergrasp.dataset.realism import (
     hide_from_cameras,
     sample_background,
     sample_camera,
+    sample_room,
 )
 from drake_hiergrasp.dataset.store import DatasetWriter, GraspRecord
 from drake_hiergrasp.robot.r2 import HAND_FRAME, INDEX_TIP, THUMB_TIP
@@ -304,6 +305,11 @@ class DatasetGenerator:
                     texture_seed=int(rng.integers(max(1, cfg.appearance.table_texture_variants))),
                 )
             background = sample_background(rng) if cfg.appearance.background else []
+            room = self.base.room
+            if cfg.appearance.room:
+                room = sample_room(
+                    rng, cfg.appearance, max(1, cfg.appearance.table_texture_variants)
+                )
             scenario = dataclasses.replace(
                 self.base,
                 object_set="",
@@ -312,6 +318,7 @@ class DatasetGenerator:
                 camera=camera,
                 table=table,
                 background=background or self.base.background,
+                room=room,
                 seed=int(np.random.SeedSequence(job.seed).generate_state(1)[0]),
             )
             try:

@@ -8,7 +8,8 @@ module draws, per scene, what the dataset generator varies (each part switchable
 
 - ``CameraRanges`` / ``sample_camera``: the camera's distance to and tilt over the target,
   a little azimuth and roll, and the focal length and principal point;
-- ``AppearanceRanges``: the table's texture, the background colour and, applied to the
+- ``AppearanceRanges``: the table's texture, the background colour, a floor and a wall
+  (``sample_room``) and, applied to the
   rendered colour image (``apply_exposure``), exposure gain, gamma, white balance and pixel
   noise.
 
@@ -27,6 +28,7 @@ from pydrake.geometry import Role
 from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.systems.sensors import CameraConfig
 
+from drake_hiergrasp.scene.scenario import RoomConfig
 from drake_hiergrasp.sensing.views import look_at
 
 
@@ -71,7 +73,14 @@ class AppearanceRanges:
     table_texture_variants: int = 16
     """Variants (seeds) per kind, so the cached textures stay few."""
     background: bool = True
-    """Draw the renderer's background colour (False: the scenario camera's)."""
+    """Draw the renderer's background colour (False: the scenario's)."""
+    room: bool = True
+    """Draw a textured floor and, with ``wall_probability``, a wall beyond the table, so
+    cameras see surfaces with depth there as real ones do (False: the scenario's room)."""
+    wall_probability: float = 0.7
+    """Chance of a wall in a scene with a drawn room."""
+    wall_distance: list[float] = field(default_factory=lambda: [0.3, 2.0])
+    """Range of the wall's distance beyond the table's far edge (m)."""
     exposure: bool = True
     """Apply gain, gamma, white balance and pixel noise to the colour image."""
     gain: list[float] = field(default_factory=lambda: [0.75, 1.25])
@@ -129,6 +138,21 @@ def sample_background(rng: np.random.Generator) -> list[float]:
     return [float(c) for c in cv2.cvtColor(hsv, cv2.COLOR_HSV2RGB)[0, 0] / 255.0]
 
 
+def sample_room(rng: np.random.Generator, ranges: AppearanceRanges, variants: int) -> RoomConfig:
+    """A floor (any table texture kind) and maybe a wall (photo or plain)."""
+    from drake_hiergrasp.scene.appearance import TABLE_KINDS
+
+    room = RoomConfig(
+        floor=TABLE_KINDS[int(rng.integers(len(TABLE_KINDS)))],
+        floor_seed=int(rng.integers(variants)),
+    )
+    if rng.uniform() < ranges.wall_probability:
+        room.wall = ("photo", "plain")[int(rng.integers(2))]
+        room.wall_seed = int(rng.integers(variants))
+        room.wall_distance = float(rng.uniform(*ranges.wall_distance))
+    return room
+
+
 def apply_exposure(
     color: np.ndarray, rng: np.random.Generator, ranges: AppearanceRanges
 ) -> np.ndarray:
@@ -162,4 +186,5 @@ __all__ = [
     "hide_from_cameras",
     "sample_background",
     "sample_camera",
+    "sample_room",
 ]

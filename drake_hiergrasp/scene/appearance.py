@@ -157,14 +157,24 @@ def _wood(rng: np.random.Generator, h: int, w: int) -> np.ndarray:
     return np.clip(img, 0, 255).astype(np.uint8)
 
 
-def table_texture(kind: str = "wood", seed: int = 0) -> Path:
+def table_texture(kind: str = "wood", seed: int = 0, tiles: int = 1) -> Path:
     """A table-top texture PNG: ``wood`` (grain in varied browns, sometimes boards),
     ``photo`` (a recoloured bundled texture photograph: gravel, grass, brick...), ``plain``
-    (one colour with faint mottling). ``wood`` with seed 0 is the original light wood."""
+    (one colour with faint mottling). ``wood`` with seed 0 is the original light wood.
+    ``tiles`` > 1: the texture repeated tiles x tiles times in a 1024 px image (for large
+    surfaces such as floors and walls)."""
     from drake_hiergrasp.scene.textures import _key, _save_png, wood_texture
 
     if kind not in TABLE_KINDS:
         raise ValueError(f"table texture '{kind}' is unknown; use one of {TABLE_KINDS}")
+    if tiles > 1:
+        png = cache_dir("objects", _key("table", kind, seed, 1, tiles)) / f"table_{kind}.png"
+        if not png.exists():
+            one = cv2.imread(str(table_texture(kind, seed)), cv2.IMREAD_COLOR)[:, :, ::-1]
+            side = 1024 // tiles
+            one = cv2.resize(one, (side, side), interpolation=cv2.INTER_AREA)
+            _save_png(np.ascontiguousarray(np.tile(one, (tiles, tiles, 1))), png)
+        return png
     if kind == "wood" and seed == 0:
         return wood_texture(0)
     png = cache_dir("objects", _key("table", kind, seed, 1)) / f"table_{kind}.png"

@@ -44,7 +44,13 @@ from drake_hiergrasp.robot.r2 import (
 )
 from drake_hiergrasp.scene.appearance import table_texture
 from drake_hiergrasp.scene.objects import ObjectSpec, SceneError, add_object, load_object_set
-from drake_hiergrasp.scene.scenario import UPRIGHT_AXES, PlacedObject, Scenario, TableConfig
+from drake_hiergrasp.scene.scenario import (
+    UPRIGHT_AXES,
+    PlacedObject,
+    RoomConfig,
+    Scenario,
+    TableConfig,
+)
 
 RENDERER = "vtk"
 
@@ -128,6 +134,37 @@ def add_table(plant: MultibodyPlant, table: TableConfig, top_z: float) -> None:
             ]
         )
         plant.RegisterVisualGeometry(body, X_WL, leg, f"table_leg{i}", [0.4, 0.3, 0.2, 1.0])
+
+
+def _perception_only(name: str, X: RigidTransform, shape, texture: str, seed: int, tiles=1):
+    """A geometry instance that only cameras see (not meshcat, not contact), textured."""
+    try:
+        png = table_texture(texture, seed, tiles)
+    except ValueError as e:
+        raise SceneError(f"room.{name}: {e}") from None
+    gi = GeometryInstance(X, shape, name)
+    perception = PerceptionProperties()
+    perception.AddProperty("phong", "diffuse", Rgba(1, 1, 1, 1))
+    perception.AddProperty("phong", "diffuse_map", str(png))
+    gi.set_perception_properties(perception)
+    return gi
+
+
+def add_room(plant: MultibodyPlant, room: RoomConfig, table: TableConfig) -> None:
+    """The room's floor (at z = 0) and wall (beyond the table's far edge), visual only."""
+    x_far = table.center_xy[0] + table.size[0] / 2
+    if room.floor:
+        floor = Box(8.0, 8.0, 0.02)
+        X = RigidTransform([table.center_xy[0], table.center_xy[1], -0.01])
+        gi = _perception_only("floor", X, floor, room.floor, room.floor_seed, tiles=6)
+        plant.RegisterVisualGeometry(plant.world_body(), gi)
+    if room.wall:
+        if room.wall_distance <= 0:
+            raise SceneError(f"room.wall_distance must be positive (m), got {room.wall_distance}")
+        wall = Box(0.02, 8.0, 3.0)
+        X = RigidTransform([x_far + room.wall_distance + 0.01, table.center_xy[1], 1.5])
+        gi = _perception_only("wall", X, wall, room.wall, room.wall_seed, tiles=4)
+        plant.RegisterVisualGeometry(plant.world_body(), gi)
 
 
 _UPRIGHT_ROTATIONS = {
@@ -232,6 +269,7 @@ def build_scene(
     r2 = add_r2(plant, scenario.r2)
     top_z = table_top_height(scenario)
     add_table(plant, scenario.table, top_z)
+    add_room(plant, scenario.room, scenario.table)
 
     specs = load_object_set(scenario.object_set) if scenario.objects else {}
     scene = Scene(scenario, builder, plant, scene_graph, r2, top_z)

@@ -63,6 +63,21 @@ class TableConfig:
     head camera sees them."""
 
 
+@dataclass
+class RoomConfig:
+    """Visual-only surroundings that cameras see beyond the table: a floor and a wall
+    (neither by default: cameras then see the background colour there)."""
+
+    floor: str = ""
+    """Texture kind of the floor at z = 0 (wood, photo or plain); empty: no floor."""
+    floor_seed: int = 0
+    wall: str = ""
+    """Texture kind of a wall facing the robot beyond the table; empty: no wall."""
+    wall_seed: int = 0
+    wall_distance: float = 1.0
+    """From the table's far edge (its +x side) to the wall (m)."""
+
+
 def default_lights() -> list[LightParameter]:
     """A key light from the camera's side (lights from behind turn visible faces black)
     and a fill light from above."""
@@ -128,6 +143,7 @@ class Scenario:
     objects: list[PlacedObject] = field(default_factory=list)
     r2: R2Config = field(default_factory=R2Config)
     table: TableConfig = field(default_factory=TableConfig)
+    room: RoomConfig = field(default_factory=RoomConfig)
     camera: CameraConfig = field(default_factory=default_camera)
     """The head camera. It is mounted on R2's ``asus_rgb_optical_frame``; ``X_PB`` is the
     sensor's pose in that frame (identity by default)."""

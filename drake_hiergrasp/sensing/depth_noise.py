@@ -65,9 +65,9 @@ class DepthNoiseConfig:
     """Chance that a pixel right at a discontinuity (between two valid surfaces) becomes a
     flying pixel: its depth is drawn uniformly between the nearer and the farther surface.
     Flying pixels are not dropped by the edge band."""
-    dark_intensity: float = 0.12
+    dark_intensity: float = 0.1
     """Colour intensity (mean of R, G, B in [0, 1]) below which a surface counts as dark."""
-    dark_dropout_probability: float = 0.6
+    dark_dropout_probability: float = 0.5
     """Chance that a dark pixel goes missing (in blobs of ``blob_px``)."""
     bright_intensity: float = 0.95
     """Colour intensity above which a pixel may be a specular highlight."""
