@@ -126,6 +126,21 @@ def small_config(seed: int = 2017) -> DatasetConfig:
     )
 
 
+def without_realism(config: DatasetConfig) -> DatasetConfig:
+    """``config`` with every realism change off (head camera, wood table, no room, renderer
+    background, exact colour and depth, the original labels): the dataset as generated
+    before those changes, record for record."""
+    return dataclasses.replace(
+        config,
+        camera=dataclasses.replace(config.camera, enabled=False),
+        appearance=dataclasses.replace(
+            config.appearance, table_textures=[], background=False, room=False, exposure=False
+        ),
+        depth_noise=dataclasses.replace(config.depth_noise, enabled=False),
+        object_textures="labels",
+    )
+
+
 def sample_lights(rng: np.random.Generator, ranges: LightingRanges) -> list[LightParameter]:
     """A key light from the camera's side and a fill light from above, randomised."""
     w = rng.uniform(*ranges.warmth)
@@ -534,4 +549,11 @@ def generate(config: DatasetConfig, path, overwrite: bool = False, progress: boo
     }
 
 
-__all__ = ["DatasetConfig", "DatasetGenerator", "generate", "plan_jobs", "small_config"]
+__all__ = [
+    "DatasetConfig",
+    "DatasetGenerator",
+    "generate",
+    "plan_jobs",
+    "small_config",
+    "without_realism",
+]
