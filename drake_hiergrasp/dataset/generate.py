@@ -52,7 +52,7 @@ from drake_hiergrasp.scene.objects import SceneError, load_object_set
 from drake_hiergrasp.scene.scenario import PlacedObject, Scenario, load_scenario
 from drake_hiergrasp.scene.textures import STYLES
 from drake_hiergrasp.sensing.depth_noise import DepthNoiseConfig, apply_depth_noise
-from drake_hiergrasp.sensing.rgbd import RgbdFrame, add_rgbd_sensor, read_frame
+from drake_hiergrasp.sensing.rgbd import FrameError, RgbdFrame, add_rgbd_sensor, read_frame
 
 SPLITS = ("single", "clutter", "novel")
 MIN_OBJECT_PIXELS = 400
@@ -107,6 +107,12 @@ class DatasetConfig:
     depth_noise: DepthNoiseConfig = field(default_factory=DepthNoiseConfig)
     """Sensor faults applied to the rendered depth (``depth_noise.enabled = False``: the
     exact rendered depth). The record stores the faulty depth."""
+    perceivable_fraction: float = 0.5
+    """A record is kept only when the project's table removal (``perception.segmentation``
+    with its default config, as learning uses it) puts at least this fraction of the
+    target's pixels in its object mask; else the scene is drawn again. It catches the
+    drawn views whose dominant plane is the floor or a wall, or whose depth faults hide the
+    target. 0: no check."""
     object_textures: str = "varied"
     """Texture style of the targets and distractors: "varied" (photographs and mixed label
     kinds, no shared lid) or "labels" (the original procedural labels, every lid the same
@@ -343,7 +349,10 @@ class DatasetGenerator:
                 continue
             if record is not None:
                 return record
-            last_error = "object not visible or no demonstration found"
+            last_error = (
+                "object not wholly visible, not found by the table removal, or no "
+                "demonstration found"
+            )
         raise RuntimeError(
             f"{job.split} record {job.index} of '{job.target}': no usable "
             f"scene in {self.config.max_pose_tries} tries ({last_error})"
@@ -368,6 +377,8 @@ class DatasetGenerator:
         if seen.sum() < MIN_OBJECT_PIXELS or seen[[0, -1], :].any() or seen[:, [0, -1]].any():
             return None
         frame = self._sensor_faults(frame, job, attempt)
+        if cfg.perceivable_fraction > 0 and not _perceivable(frame, seen, cfg.perceivable_fraction):
+            return None
         X_WO = scene.X_WO_initial[spec.name]
         targets = grasp_targets(spec, X_WO, frame.X_WC, scene.table_top_z, self.config.rule)
         solver = DemonstrationSolver(
@@ -442,6 +453,17 @@ class DatasetGenerator:
             else frame.color
         )
         return dataclasses.replace(frame, color=color, depth=depth)
+
+
+def _perceivable(frame: RgbdFrame, target: np.ndarray, fraction: float) -> bool:
+    """Whether the default table removal finds at least ``fraction`` of the target mask."""
+    from drake_hiergrasp.perception.segmentation import segment_object
+
+    try:
+        seg = segment_object(frame)
+    except (FrameError, SceneError):
+        return False
+    return bool(seg.mask[target].mean() >= fraction)
 
 
 def _height(spec, upright: str) -> float:
