@@ -47,11 +47,16 @@ def default_views(default_scenario):
 
 @pytest.fixture(scope="session")
 def small_dataset(tmp_path_factory):
-    """A small real dataset: 2 cylinders and 2 cuboids x 3 records, 4 clutter, 2 novel."""
-    from drake_hiergrasp.dataset.generate import generate, small_config
+    """A small real dataset: 2 cylinders and 2 cuboids x 3 records, 4 clutter, 2 novel.
+
+    Built without the realism changes (``without_realism``): the real-frame tests of
+    ``predict`` (which frames the learned features fire on) were set on models learned from
+    these renders; models learned from 6 records with the realism changes fire on other
+    frames. The realism changes have their own tests (test_realism, test_depth_noise)."""
+    from drake_hiergrasp.dataset.generate import generate, small_config, without_realism
 
     path = tmp_path_factory.mktemp("small_ds") / "small.h5"
-    generate(small_config(), path, progress=False)
+    generate(without_realism(small_config()), path, progress=False)
     return path
 
 
