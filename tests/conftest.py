@@ -51,8 +51,9 @@ def small_dataset(tmp_path_factory):
 
     Built without the realism changes (``without_realism``): the real-frame tests of
     ``predict`` (which frames the learned features fire on) were set on models learned from
-    these renders; models learned from 6 records with the realism changes fire on other
-    frames. The realism changes have their own tests (test_realism, test_depth_noise)."""
+    these renders, and the trial tests render the objects in the object sets' own (labels)
+    style. The realism changes have their own tests (test_realism, test_depth_noise), and
+    test_dataset generates with them."""
     from drake_hiergrasp.dataset.generate import generate, small_config, without_realism
 
     path = tmp_path_factory.mktemp("small_ds") / "small.h5"

@@ -73,8 +73,8 @@ def test_some_faces_are_photographs_and_textures_are_deterministic():
     faces = [appearance.varied_face(rng, pal, "BRAND", 128, 128, "top") for _ in range(20)]
     n_colours = [len(np.unique(f.reshape(-1, 3), axis=0)) for f in faces]
     assert max(n_colours) > 2000 and min(n_colours) < 500  # photos and procedural labels
-    a = textures.textured_cylinder_obj("f_can", 3, 0.04, 0.1)
-    b = textures.textured_cylinder_obj("f_can", 3, 0.04, 0.1)
+    a = textures.textured_cylinder_obj("f_can", 3, 0.04, 0.1, style="varied")
+    b = textures.textured_cylinder_obj("f_can", 3, 0.04, 0.1, style="varied")
     assert a == b
     for name in appearance.FACE_PHOTOS + appearance.TABLE_PHOTOS:
         img = appearance.photo(name)

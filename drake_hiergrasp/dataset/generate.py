@@ -114,9 +114,10 @@ class DatasetConfig:
     drawn views whose dominant plane is the floor or a wall, or whose depth faults hide the
     target. 0: no check."""
     object_textures: str = "varied"
-    """Texture style of the targets and distractors: "varied" (photographs and mixed label
-    kinds, no shared lid) or "labels" (the original procedural labels, every lid the same
-    disc), overriding the object sets' own style."""
+    """Texture style of the targets and distractors, overriding the object sets' own
+    (``TextureSpec.style``, "labels" unless a set says otherwise): "varied" (photographs and
+    mixed label kinds, no shared lid), "labels" (the original procedural labels, every lid
+    the same disc) or "" (each object set's own style)."""
 
 
 def small_config(seed: int = 2017) -> DatasetConfig:
@@ -226,9 +227,10 @@ class DatasetGenerator:
         self.X_WC = camera_pose_in_world(self.base.r2)
         """The head camera's optical frame (the parent frame of drawn cameras)."""
         self.table_top_z = table_top_height(self.base)
-        if config.object_textures not in STYLES:
+        if config.object_textures not in (*STYLES, ""):
             raise SceneError(
-                f"dataset object_textures '{config.object_textures}' must be one of {STYLES}"
+                f"dataset object_textures '{config.object_textures}' must be one of "
+                f"{STYLES} or empty"
             )
         self.warm: dict = {}
         self.first_try = []  # per IK problem: solved on its first attempt?

@@ -60,10 +60,12 @@ class TextureSpec:
     """Up to three RGB colours in [0, 1]: background, band, print."""
     text: str = ""
     """Brand text printed on the label (default: the object's name)."""
-    style: str = "varied"
-    """"varied": each face its own content (photographs and label kinds, see
-    ``scene.appearance``); "labels": the original procedural labels, every lid the same
-    disc (a texture shortcut for learned features, DESIGN.md "Real frames")."""
+    style: str = "labels"
+    """"labels": the original procedural labels, every lid the same disc (a texture
+    shortcut for learned features, DESIGN.md "Real frames"); "varied": each face its own
+    content (photographs and label kinds, see ``scene.appearance``). The dataset generator
+    overrides it (``DatasetConfig.object_textures``); simulated trials of a model should
+    use the style its dataset was rendered with."""
 
 
 @dataclass

@@ -7,9 +7,9 @@ on the front; different art on the back and sides; a plain lid. Cuboids are OBJ 
 faces map to different cells of one texture atlas; cylinders wrap a label round the side.
 
 Everything is generated from (name, seed) and cached under ``cache_dir("objects")``.
-``style="varied"`` (the default) fills each face from ``scene.appearance.varied_face``
-instead: photographs and label kinds mixed, no shared lid pattern; ``style="labels"`` is the
-original look (every lid the same disc and ring).
+``style="labels"`` (the default) is that original look, every lid the same disc and ring;
+``style="varied"`` fills each face from ``scene.appearance.varied_face`` instead:
+photographs and label kinds mixed, no shared lid pattern.
 """
 
 from __future__ import annotations
@@ -143,7 +143,7 @@ def textured_box_obj(
     size: tuple[float, float, float],
     colors: list[list[float]] | None = None,
     text: str = "",
-    style: str = "varied",
+    style: str = "labels",
 ) -> Path:
     """A box of ``size`` (x, y, z metres, centred) as an OBJ with a per-face atlas texture.
 
@@ -202,7 +202,7 @@ def textured_cylinder_obj(
     colors: list[list[float]] | None = None,
     text: str = "",
     segments: int = 48,
-    style: str = "varied",
+    style: str = "labels",
 ) -> Path:
     """A cylinder (axis +z, centred) as an OBJ: a label wrapped round the side, art on the
     caps. ``style``: see the module docstring."""
