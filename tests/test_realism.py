@@ -102,3 +102,38 @@ def test_exposure_jitter():
     np.testing.assert_array_equal(apply_exposure(img, rng, identity), img)
     dark = AppearanceRanges(gain=[0.5, 0.5], gamma=[1, 1], white_balance=0, pixel_noise=[0, 0])
     assert apply_exposure(img, rng, dark).mean() == pytest.approx(img.mean() / 2, abs=1)
+
+
+def test_records_with_and_without_realism():
+    from drake_hiergrasp.dataset.generate import (
+        DatasetConfig,
+        DatasetGenerator,
+        plan_jobs,
+        without_realism,
+    )
+    from drake_hiergrasp.sensing.rgbd import intrinsics_matrix
+
+    config = DatasetConfig(
+        seed=5,
+        records_per_object=1,
+        clutter_per_type=0,
+        novel_per_object=0,
+        objects=["brillo_box"],
+        novel_objects=["tumbler"],
+    )
+    job = plan_jobs(config)[0]
+    real = DatasetGenerator(config).make_record(job)
+    plain = DatasetGenerator(without_realism(config)).make_record(job)
+    head = camera_pose_in_world(R2Config())
+    np.testing.assert_allclose(plain.frame.X_WC.GetAsMatrix4(), head.GetAsMatrix4(), atol=1e-9)
+    np.testing.assert_allclose(plain.frame.K, intrinsics_matrix(default_camera()))
+    assert np.isfinite(plain.frame.depth[plain.object_mask()]).all()  # exact depth
+    assert not np.allclose(real.frame.X_WC.GetAsMatrix4(), head.GetAsMatrix4(), atol=1e-3)
+    assert not np.allclose(real.frame.K, plain.frame.K)
+    mask = real.object_mask()
+    assert 0 < np.isnan(real.frame.depth[mask]).mean() < 0.5  # faults, but the object is seen
+    # The stored depth is the sensor's: on the disparity grid of the record's own focal length.
+    z = real.frame.depth[np.isfinite(real.frame.depth)].astype(np.float64)
+    noise = DatasetConfig().depth_noise
+    steps = real.frame.K[0, 0] * noise.baseline / z / noise.disparity_step_px
+    np.testing.assert_allclose(steps, np.round(steps), atol=1e-2)
