@@ -137,3 +137,29 @@ def test_records_with_and_without_realism():
     noise = DatasetConfig().depth_noise
     steps = real.frame.K[0, 0] * noise.baseline / z / noise.disparity_step_px
     np.testing.assert_allclose(steps, np.round(steps), atol=1e-2)
+
+
+def test_an_ablated_part_leaves_the_others_alone():
+    import dataclasses
+
+    from drake_hiergrasp.dataset.generate import DatasetConfig, DatasetGenerator, plan_jobs
+
+    config = DatasetConfig(
+        seed=8,
+        records_per_object=1,
+        clutter_per_type=0,
+        novel_per_object=0,
+        objects=["tazo_box"],
+        novel_objects=["tumbler"],
+    )
+    job = plan_jobs(config)[0]
+    full = DatasetGenerator(config).make_record(job)
+    no_noise = dataclasses.replace(
+        config, depth_noise=dataclasses.replace(config.depth_noise, enabled=False)
+    )
+    ablated = DatasetGenerator(no_noise).make_record(job)
+    np.testing.assert_array_equal(full.frame.color, ablated.frame.color)
+    np.testing.assert_array_equal(full.frame.X_WC.GetAsMatrix4(), ablated.frame.X_WC.GetAsMatrix4())
+    np.testing.assert_array_equal(full.X_WO.GetAsMatrix4(), ablated.X_WO.GetAsMatrix4())
+    assert np.isfinite(ablated.frame.depth[ablated.object_mask()]).all()
+    assert not np.array_equal(full.frame.depth, ablated.frame.depth, equal_nan=True)

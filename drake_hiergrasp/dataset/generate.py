@@ -311,28 +311,33 @@ class DatasetGenerator:
         spec = specs[job.target]
         last_error = "no pose tried"
         cfg = self.config
+        variants = max(1, cfg.appearance.table_texture_variants)
         for attempt in range(cfg.max_pose_tries):
+            # Each realism part draws from its own generator, so that turning one off (an
+            # ablation) leaves the others' draws, and the poses and lights, as they were.
             target = self._resting_pose(rng, spec)
             camera, X_WC = self.base.camera, self.X_WC
             if cfg.camera.enabled:
                 aim = object_pose_on_table(spec, target, self.table_top_z).translation()
-                camera, X_WC = sample_camera(rng, cfg.camera, camera, self.X_WC, aim)
+                camera, X_WC = sample_camera(
+                    _part_rng(job, attempt, 3), cfg.camera, camera, self.X_WC, aim
+                )
             others = self._clutter(rng, target, spec, X_WC) if job.split == "clutter" else []
             lights = sample_lights(rng, cfg.lighting)
             table = self.base.table
             if cfg.appearance.table_textures:
-                kinds = cfg.appearance.table_textures
+                kinds, r = cfg.appearance.table_textures, _part_rng(job, attempt, 4)
                 table = dataclasses.replace(
                     table,
-                    texture=str(kinds[int(rng.integers(len(kinds)))]),
-                    texture_seed=int(rng.integers(max(1, cfg.appearance.table_texture_variants))),
+                    texture=str(kinds[int(r.integers(len(kinds)))]),
+                    texture_seed=int(r.integers(variants)),
                 )
-            background = sample_background(rng) if cfg.appearance.background else []
+            background = (
+                sample_background(_part_rng(job, attempt, 5)) if cfg.appearance.background else []
+            )
             room = self.base.room
             if cfg.appearance.room:
-                room = sample_room(
-                    rng, cfg.appearance, max(1, cfg.appearance.table_texture_variants)
-                )
+                room = sample_room(_part_rng(job, attempt, 6), cfg.appearance, variants)
             scenario = dataclasses.replace(
                 self.base,
                 object_set="",
@@ -439,22 +444,24 @@ class DatasetGenerator:
 
     def _sensor_faults(self, frame: RgbdFrame, job: _Job, attempt: int) -> RgbdFrame:
         """The frame as a real camera would give it: exposure on the colour, faults on the
-        depth. Drawn from their own generator, so switching them leaves the scenes alone."""
+        depth. Each from its own generator (see ``make_record``)."""
         cfg = self.config
-        if not (cfg.appearance.exposure or cfg.depth_noise.enabled):
-            return frame
-        rng = np.random.default_rng([*job.seed, attempt, 1])
-        depth = frame.depth
+        depth, color = frame.depth, frame.color
         if cfg.depth_noise.enabled:
             # Dark-surface dropouts follow the surface's albedo: the rendered colour, before
             # the colour camera's exposure.
+            rng = _part_rng(job, attempt, 1)
             depth = apply_depth_noise(frame.depth, frame.color, frame.K, rng, cfg.depth_noise)
-        color = (
-            apply_exposure(frame.color, rng, cfg.appearance)
-            if cfg.appearance.exposure
-            else frame.color
-        )
+        if cfg.appearance.exposure:
+            color = apply_exposure(frame.color, _part_rng(job, attempt, 2), cfg.appearance)
+        if depth is frame.depth and color is frame.color:
+            return frame
         return dataclasses.replace(frame, color=color, depth=depth)
+
+
+def _part_rng(job: _Job, attempt: int, part: int) -> np.random.Generator:
+    """The generator of one realism part (``part``) of one attempt at a record."""
+    return np.random.default_rng([*job.seed, attempt, part])
 
 
 def _perceivable(frame: RgbdFrame, target: np.ndarray, fraction: float) -> bool:
