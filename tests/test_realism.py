@@ -151,6 +151,9 @@ def test_an_ablated_part_leaves_the_others_alone():
         novel_per_object=0,
         objects=["tazo_box"],
         novel_objects=["tumbler"],
+        # The table-removal check depends on the depth faults: a scene it rejects is drawn
+        # again, which is the one way an ablated part changes the others' draws.
+        perceivable_fraction=0.0,
     )
     job = plan_jobs(config)[0]
     full = DatasetGenerator(config).make_record(job)
