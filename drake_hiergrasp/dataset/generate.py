@@ -7,6 +7,13 @@ given a demonstrated grasp solved by IK (``demonstration.py``). Then cluttered s
 target cylinder or cuboid among 3-6 distractors, some touching it or standing in front of
 it) and scenes of the novel objects. Everything is drawn from one seed: the same seed gives
 identical arrays.
+
+To make the renders look like real frames (DESIGN.md, "Real frames"), by default each scene
+also gets a camera drawn at another distance, tilt and focal length (``camera``), a table
+texture and background colour, exposure jitter on the colour image (``appearance``), a
+depth sensor's faults on the depth image (``depth_noise``), and objects whose faces carry
+varied art (``object_textures``). Each is switchable on its own, for ablations; with all of
+them off the generator draws exactly the scenes it drew before they existed.
 """
 
 from __future__ import annotations
@@ -23,6 +30,15 @@ from drake_hiergrasp.dataset.demonstration import (
     GraspRule,
     grasp_targets,
 )
+from drake_hiergrasp.dataset.realism import (
+    AppearanceRanges,
+    CameraRanges,
+    apply_exposure,
+    hide_from_cameras,
+    sample_background,
+    sample_camera,
+    sample_room,
+)
 from drake_hiergrasp.dataset.store import DatasetWriter, GraspRecord
 from drake_hiergrasp.robot.r2 import HAND_FRAME, INDEX_TIP, THUMB_TIP
 from drake_hiergrasp.scene.build import (
@@ -30,10 +46,13 @@ from drake_hiergrasp.scene.build import (
     build_scene,
     camera_pose_in_world,
     object_pose_on_table,
+    table_top_height,
 )
 from drake_hiergrasp.scene.objects import SceneError, load_object_set
 from drake_hiergrasp.scene.scenario import PlacedObject, Scenario, load_scenario
-from drake_hiergrasp.sensing.rgbd import add_rgbd_sensor, read_frame
+from drake_hiergrasp.scene.textures import STYLES
+from drake_hiergrasp.sensing.depth_noise import DepthNoiseConfig, apply_depth_noise
+from drake_hiergrasp.sensing.rgbd import FrameError, RgbdFrame, add_rgbd_sensor, read_frame
 
 SPLITS = ("single", "clutter", "novel")
 MIN_OBJECT_PIXELS = 400
@@ -81,6 +100,24 @@ class DatasetConfig:
     rule: GraspRule = field(default_factory=GraspRule)
     max_pose_tries: int = 25
     """Poses drawn per record before giving up (unreachable, invisible or colliding)."""
+    camera: CameraRanges = field(default_factory=CameraRanges)
+    """Per-scene camera pose and intrinsics (``camera.enabled = False``: R2's head camera)."""
+    appearance: AppearanceRanges = field(default_factory=AppearanceRanges)
+    """Per-scene table texture, background colour and colour exposure (each switchable)."""
+    depth_noise: DepthNoiseConfig = field(default_factory=DepthNoiseConfig)
+    """Sensor faults applied to the rendered depth (``depth_noise.enabled = False``: the
+    exact rendered depth). The record stores the faulty depth."""
+    perceivable_fraction: float = 0.5
+    """A record is kept only when the project's table removal (``perception.segmentation``
+    with its default config, as learning uses it) puts at least this fraction of the
+    target's pixels in its object mask; else the scene is drawn again. It catches the
+    drawn views whose dominant plane is the floor or a wall, or whose depth faults hide the
+    target. 0: no check."""
+    object_textures: str = "varied"
+    """Texture style of the targets and distractors, overriding the object sets' own
+    (``TextureSpec.style``, "labels" unless a set says otherwise): "varied" (photographs and
+    mixed label kinds, no shared lid), "labels" (the original procedural labels, every lid
+    the same disc) or "" (each object set's own style)."""
 
 
 def small_config(seed: int = 2017) -> DatasetConfig:
@@ -93,6 +130,21 @@ def small_config(seed: int = 2017) -> DatasetConfig:
         novel_per_object=1,
         objects=["maxwell_can", "blue_jar", "redtea_box", "tazo_box"],
         novel_objects=["tumbler", "cracker_box"],
+    )
+
+
+def without_realism(config: DatasetConfig) -> DatasetConfig:
+    """``config`` with every realism change off (head camera, wood table, no room, renderer
+    background, exact colour and depth, the original labels): the dataset as generated
+    before those changes, record for record."""
+    return dataclasses.replace(
+        config,
+        camera=dataclasses.replace(config.camera, enabled=False),
+        appearance=dataclasses.replace(
+            config.appearance, table_textures=[], background=False, room=False, exposure=False
+        ),
+        depth_noise=dataclasses.replace(config.depth_noise, enabled=False),
+        object_textures="labels",
     )
 
 
@@ -173,6 +225,13 @@ class DatasetGenerator:
         self.novel = load_object_set("novel")
         self.distractors = load_object_set("distractors")
         self.X_WC = camera_pose_in_world(self.base.r2)
+        """The head camera's optical frame (the parent frame of drawn cameras)."""
+        self.table_top_z = table_top_height(self.base)
+        if config.object_textures not in (*STYLES, ""):
+            raise SceneError(
+                f"dataset object_textures '{config.object_textures}' must be one of "
+                f"{STYLES} or empty"
+            )
         self.warm: dict = {}
         self.first_try = []  # per IK problem: solved on its first attempt?
 
@@ -194,9 +253,9 @@ class DatasetGenerator:
             upright=upright,
         )
 
-    def _clutter(self, rng, target: PlacedObject, target_spec) -> list[PlacedObject]:
+    def _clutter(self, rng, target: PlacedObject, target_spec, X_WC) -> list[PlacedObject]:
         """3-6 distractors around the target: one may touch it, one may stand in front of
-        it (between it and the camera); none blocks the side the hand grasps from."""
+        it (between it and the camera at X_WC); none blocks the side the hand grasps from."""
         lo, hi = self.config.distractors
         n = int(rng.integers(lo, hi + 1))
         names = list(self.distractors)
@@ -204,9 +263,9 @@ class DatasetGenerator:
         footprints = [(target_spec, X_WT)]
         r_t = float(np.max(target_spec.half_extents()[:2]))
         # Directions (angles in the table plane) as seen from the camera.
-        right = self.X_WC.rotation().matrix()[:2, 0]
+        right = X_WC.rotation().matrix()[:2, 0]
         hand_side = np.arctan2(*(right if target_spec.grasp_type == "cylinder" else -right)[::-1])
-        toward_camera = np.arctan2(*(self.X_WC.translation()[:2] - target.xy)[::-1])
+        toward_camera = np.arctan2(*(X_WC.translation()[:2] - target.xy)[::-1])
         table = self.base.table
         lo_xy = np.array(table.center_xy) - np.array(table.size[:2]) / 2 + 0.05
         hi_xy = np.array(table.center_xy) + np.array(table.size[:2]) / 2 - 0.05
@@ -251,14 +310,43 @@ class DatasetGenerator:
         specs = self.novel if job.split == "novel" else self.training
         spec = specs[job.target]
         last_error = "no pose tried"
-        for attempt in range(self.config.max_pose_tries):
+        cfg = self.config
+        variants = max(1, cfg.appearance.table_texture_variants)
+        for attempt in range(cfg.max_pose_tries):
+            # Each realism part draws from its own generator, so that turning one off (an
+            # ablation) leaves the others' draws, and the poses and lights, as they were.
             target = self._resting_pose(rng, spec)
-            others = self._clutter(rng, target, spec) if job.split == "clutter" else []
+            camera, X_WC = self.base.camera, self.X_WC
+            if cfg.camera.enabled:
+                aim = object_pose_on_table(spec, target, self.table_top_z).translation()
+                camera, X_WC = sample_camera(
+                    _part_rng(job, attempt, 3), cfg.camera, camera, self.X_WC, aim
+                )
+            others = self._clutter(rng, target, spec, X_WC) if job.split == "clutter" else []
+            lights = sample_lights(rng, cfg.lighting)
+            table = self.base.table
+            if cfg.appearance.table_textures:
+                kinds, r = cfg.appearance.table_textures, _part_rng(job, attempt, 4)
+                table = dataclasses.replace(
+                    table,
+                    texture=str(kinds[int(r.integers(len(kinds)))]),
+                    texture_seed=int(r.integers(variants)),
+                )
+            background = (
+                sample_background(_part_rng(job, attempt, 5)) if cfg.appearance.background else []
+            )
+            room = self.base.room
+            if cfg.appearance.room:
+                room = sample_room(_part_rng(job, attempt, 6), cfg.appearance, variants)
             scenario = dataclasses.replace(
                 self.base,
                 object_set="",
                 objects=[target] + others,
-                lights=sample_lights(rng, self.config.lighting),
+                lights=lights,
+                camera=camera,
+                table=table,
+                background=background or self.base.background,
+                room=room,
                 seed=int(np.random.SeedSequence(job.seed).generate_state(1)[0]),
             )
             try:
@@ -268,14 +356,23 @@ class DatasetGenerator:
                 continue
             if record is not None:
                 return record
-            last_error = "object not visible or no demonstration found"
+            last_error = (
+                "object not wholly visible, not found by the table removal, or no "
+                "demonstration found"
+            )
         raise RuntimeError(
             f"{job.split} record {job.index} of '{job.target}': no usable "
             f"scene in {self.config.max_pose_tries} tries ({last_error})"
         )
 
     def _try_scene(self, job, scenario, spec, specs, rng, attempt) -> GraspRecord | None:
-        scene = build_scene(_with_object_sets(scenario, specs, self.distractors), weld_objects=True)
+        cfg = self.config
+        object_sets = _with_object_sets(
+            scenario, specs, self.distractors, texture_style=cfg.object_textures
+        )
+        scene = build_scene(object_sets, weld_objects=True)
+        if cfg.camera.enabled and cfg.camera.hide_robot:
+            hide_from_cameras(scene, scene.r2.model)
         sensor = add_rgbd_sensor(scene.builder, scene)
         diagram = scene.builder.Build()
         context = diagram.CreateDefaultContext()
@@ -285,6 +382,9 @@ class DatasetGenerator:
         seen = frame.label == label
         # Wholly in view: enough pixels, none on the image border.
         if seen.sum() < MIN_OBJECT_PIXELS or seen[[0, -1], :].any() or seen[:, [0, -1]].any():
+            return None
+        frame = self._sensor_faults(frame, job, attempt)
+        if cfg.perceivable_fraction > 0 and not _perceivable(frame, seen, cfg.perceivable_fraction):
             return None
         X_WO = scene.X_WO_initial[spec.name]
         targets = grasp_targets(spec, X_WO, frame.X_WC, scene.table_top_z, self.config.rule)
@@ -342,14 +442,47 @@ class DatasetGenerator:
             demo_min_distance=demo.min_distance,
         )
 
+    def _sensor_faults(self, frame: RgbdFrame, job: _Job, attempt: int) -> RgbdFrame:
+        """The frame as a real camera would give it: exposure on the colour, faults on the
+        depth. Each from its own generator (see ``make_record``)."""
+        cfg = self.config
+        depth, color = frame.depth, frame.color
+        if cfg.depth_noise.enabled:
+            # Dark-surface dropouts follow the surface's albedo: the rendered colour, before
+            # the colour camera's exposure.
+            rng = _part_rng(job, attempt, 1)
+            depth = apply_depth_noise(frame.depth, frame.color, frame.K, rng, cfg.depth_noise)
+        if cfg.appearance.exposure:
+            color = apply_exposure(frame.color, _part_rng(job, attempt, 2), cfg.appearance)
+        if depth is frame.depth and color is frame.color:
+            return frame
+        return dataclasses.replace(frame, color=color, depth=depth)
+
+
+def _part_rng(job: _Job, attempt: int, part: int) -> np.random.Generator:
+    """The generator of one realism part (``part``) of one attempt at a record."""
+    return np.random.default_rng([*job.seed, attempt, part])
+
+
+def _perceivable(frame: RgbdFrame, target: np.ndarray, fraction: float) -> bool:
+    """Whether the default table removal finds at least ``fraction`` of the target mask."""
+    from drake_hiergrasp.perception.segmentation import segment_object
+
+    try:
+        seg = segment_object(frame)
+    except (FrameError, SceneError):
+        return False
+    return bool(seg.mask[target].mean() >= fraction)
+
 
 def _height(spec, upright: str) -> float:
     axis = {"+z": 2, "-z": 2, "+x": 0, "-x": 0, "+y": 1, "-y": 1}[upright]
     return 2 * float(spec.half_extents()[axis])
 
 
-def _with_object_sets(scenario: Scenario, *sets) -> Scenario:
-    """A scenario whose object set is the union of ``sets`` (written to a cache file)."""
+def _with_object_sets(scenario: Scenario, *sets, texture_style: str = "") -> Scenario:
+    """A scenario whose object set is the union of ``sets`` (written to a cache file), with
+    every object's texture style set to ``texture_style`` when it is given."""
     import yaml
 
     from drake_hiergrasp.paths import cache_dir
@@ -357,7 +490,14 @@ def _with_object_sets(scenario: Scenario, *sets) -> Scenario:
     merged = {}
     for s in sets:
         merged.update(s)
-    key = "_".join(sorted(merged))
+    if texture_style:
+        merged = {
+            n: dataclasses.replace(
+                spec, texture=dataclasses.replace(spec.texture, style=texture_style)
+            )
+            for n, spec in merged.items()
+        }
+    key = "_".join(sorted(merged)) + (f":{texture_style}" if texture_style else "")
     import hashlib
 
     path = cache_dir("object_sets") / (hashlib.sha256(key.encode()).hexdigest()[:16] + ".yaml")
@@ -440,4 +580,11 @@ def generate(config: DatasetConfig, path, overwrite: bool = False, progress: boo
     }
 
 
-__all__ = ["DatasetConfig", "DatasetGenerator", "generate", "plan_jobs", "small_config"]
+__all__ = [
+    "DatasetConfig",
+    "DatasetGenerator",
+    "generate",
+    "plan_jobs",
+    "small_config",
+    "without_realism",
+]

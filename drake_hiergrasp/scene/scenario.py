@@ -52,10 +52,30 @@ class TableConfig:
     """Vertical distance from the head camera down to the table top (m) (paper: 70 cm)."""
     friction: float = 0.8
     color: list[float] = field(default_factory=lambda: [0.78, 0.64, 0.47])
-    """Used by meshcat; the head camera sees a wood texture."""
+    """Used by meshcat; the head camera sees ``texture``."""
+    texture: str = "wood"
+    """What cameras see on the table top: wood, photo or plain
+    (``scene.appearance.table_texture``)."""
+    texture_seed: int = 0
+    """Variant of ``texture`` (wood with seed 0: the original light wood)."""
     working_area: list[float] = field(default_factory=lambda: [0.50, 0.66, 0.06, 0.34])
     """[x_min, x_max, y_min, y_max] (m): where R2's left hand can grasp objects and the
     head camera sees them."""
+
+
+@dataclass
+class RoomConfig:
+    """Visual-only surroundings that cameras see beyond the table: a floor and a wall
+    (neither by default: cameras then see the background colour there)."""
+
+    floor: str = ""
+    """Texture kind of the floor at z = 0 (wood, photo or plain); empty: no floor."""
+    floor_seed: int = 0
+    wall: str = ""
+    """Texture kind of a wall facing the robot beyond the table; empty: no wall."""
+    wall_seed: int = 0
+    wall_distance: float = 1.0
+    """From the table's far edge (its +x side) to the wall (m)."""
 
 
 def default_lights() -> list[LightParameter]:
@@ -123,11 +143,15 @@ class Scenario:
     objects: list[PlacedObject] = field(default_factory=list)
     r2: R2Config = field(default_factory=R2Config)
     table: TableConfig = field(default_factory=TableConfig)
+    room: RoomConfig = field(default_factory=RoomConfig)
     camera: CameraConfig = field(default_factory=default_camera)
     """The head camera. It is mounted on R2's ``asus_rgb_optical_frame``; ``X_PB`` is the
     sensor's pose in that frame (identity by default)."""
     lights: list[LightParameter] = field(default_factory=default_lights)
     plant_config: MultibodyPlantConfig = field(default_factory=default_plant_config)
+    background: list[float] = field(default_factory=list)
+    """RGB in [0, 1] that cameras see where there is no geometry; empty: the renderer's
+    default (light blue). (The renderer is shared, so ``camera.background`` is not used.)"""
     seed: int = 0
     """Seed recorded with the scene (the dataset generator draws poses and lights from it)."""
 
