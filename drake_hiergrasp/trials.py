@@ -363,7 +363,7 @@ def run_trial(
             moved_before_close = max(moved_before_close, d)
             tilt_before_close = max(tilt_before_close, _angle_deg(X, X0))
             if (d > 0.01 or tilt_before_close > 5) and not disturbed:
-                stage = int(cc.get_discrete_state(0).value()[22])
+                stage = ctrl.stage(cc)
                 disturbed = f"{m.name.lower()} phase (stage {stage}) at {ctx.get_time():.1f} s"
         if m in (Mode.DONE, Mode.FAILED):
             break

@@ -7,8 +7,8 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantValueSource
 
+from drake_hiergrasp.control.config import ControllerConfig, HandConfig, PreshapeConfig
 from drake_hiergrasp.control.grasp_controller import (
-    ControllerConfig,
     GraspTargets,
     Mode,
     SequencedGraspController,
@@ -116,6 +116,7 @@ def test_grasp_types_have_their_own_controller_defaults():
     # Cylinders are enveloped: the hand comes in more open; cuboids are pinched with the
     # tips opened wider and the fingers the pinch does not use curled out of the way.
     cyl, box = controller_for("cylinder"), controller_for("cuboid")
+    cyl, box = cyl.preshape, box.preshape
     assert cyl.approach_flexion < 1 and box.approach_flexion == 1
     assert box.opening > cyl.opening > 0
     assert set(box.tucked) == {"left_ring_joint0", "left_little_joint0"} and not cyl.tucked
@@ -125,12 +126,13 @@ def test_grasp_types_have_their_own_controller_defaults():
 def test_tucked_fingers_override_the_preshape_and_bad_names_fail(r2_plant):
     plant, r2 = r2_plant
     model = r2.model
-    cfg = ControllerConfig(tucked={"left_ring_joint0": 1.9})
+    cfg = ControllerConfig(preshape=PreshapeConfig(tucked={"left_ring_joint0": 1.9}))
     ctrl = SequencedGraspController(plant, model, cfg)
-    q = ctrl._tuck(np.zeros(len(HAND_JOINTS)))
+    q = ctrl.sequencer.tuck(np.zeros(len(HAND_JOINTS)))
     assert q[HAND_JOINTS.index("left_ring_joint0")] == 1.9 and np.count_nonzero(q) == 1
     with pytest.raises(ValueError, match="not hand joints"):
-        SequencedGraspController(plant, model, ControllerConfig(tucked={"left_wrist": 1.0}))
+        bad = ControllerConfig(preshape=PreshapeConfig(tucked={"left_wrist": 1.0}))
+        SequencedGraspController(plant, model, bad)
 
 
 def test_point_cloud_generator_centres_the_grasp_on_the_cloud(
@@ -183,7 +185,7 @@ def _controller_sim(targets: GraspTargets, config: ControllerConfig | None = Non
 def test_controller_converges_on_a_reachable_target():
     p_WH = np.array([0.45, 0.12, 0.90])
     targets = GraspTargets(p_WH, p_WH + [0.10, 0.06, -0.03], p_WH + [0.14, 0.0, -0.03])
-    cfg = ControllerConfig(hand_timeout=0.5)
+    cfg = ControllerConfig(hand=HandConfig(timeout=0.5))
     sim, plant, ctrl = _controller_sim(targets, cfg)
     ctx = sim.get_mutable_context()
     cc = ctrl.GetMyContextFromRoot(ctx)

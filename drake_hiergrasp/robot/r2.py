@@ -19,37 +19,9 @@ from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import JointActuatorIndex, ModelInstanceIndex
 
 from drake_hiergrasp.paths import MODELS_DIR
+from drake_hiergrasp.robot.joints import ARM_JOINTS, COUPLED_JOINTS, HAND_JOINTS
 
 R2_URDF = MODELS_DIR / "r2" / "r2_left_arm_hand.urdf"
-
-ARM_JOINTS: tuple[str, ...] = tuple(f"left_arm_joint{i}" for i in range(7))
-"""The 7 revolute joints of the left arm, shoulder to wrist."""
-
-HAND_JOINTS: tuple[str, ...] = (
-    "left_thumb_joint0",  # roll
-    "left_thumb_joint1",  # proximal
-    "left_thumb_joint2",  # medial
-    "left_thumb_joint3",  # distal
-    "left_index_joint0",  # yaw
-    "left_index_joint1",  # proximal
-    "left_index_joint2",  # medial (drives the distal joint)
-    "left_middle_joint0",
-    "left_middle_joint1",
-    "left_middle_joint2",
-    "left_ring_joint0",  # drives ring medial and distal
-    "left_little_joint0",  # drives little medial and distal
-)
-"""The 12 actuated joints of the left hand."""
-
-COUPLED_JOINTS: dict[str, str] = {
-    "left_index_joint3": "left_index_joint2",
-    "left_middle_joint3": "left_middle_joint2",
-    "left_ring_joint1": "left_ring_joint0",
-    "left_ring_joint2": "left_ring_joint0",
-    "left_little_joint1": "left_little_joint0",
-    "left_little_joint2": "left_little_joint0",
-}
-"""Passive hand joints and the actuated joint each one follows (gear ratio 1)."""
 
 NECK_JOINTS: tuple[str, ...] = ("r2_neck_joint0", "r2_neck_joint1", "r2_neck_joint2")
 
