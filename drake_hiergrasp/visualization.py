@@ -3,11 +3,24 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
-from pydrake.geometry import Meshcat, MeshcatVisualizer, MeshcatVisualizerParams, Role
+from pydrake.geometry import (
+    Meshcat,
+    MeshcatVisualizer,
+    MeshcatVisualizerParams,
+    Rgba,
+    Role,
+    Sphere,
+)
+from pydrake.math import RigidTransform
 from pydrake.systems.framework import DiagramBuilder
+
+if TYPE_CHECKING:
+    from drake_hiergrasp.control.sequencer import GraspTargets
+    from drake_hiergrasp.systems import LocatedFeatures
 
 
 def depth_to_color(
@@ -60,3 +73,31 @@ def save_meshcat_html(meshcat: Meshcat, path: Path) -> Path:
     path = Path(path)
     path.write_text(meshcat.StaticHtml())
     return path
+
+
+EFFECTOR_COLORS = {
+    "hand_frame": Rgba(0.1, 0.4, 1.0, 0.9),
+    "thumb_tip": Rgba(1.0, 0.2, 0.1, 0.9),
+    "index_tip": Rgba(0.1, 0.8, 0.2, 0.9),
+}
+"""Colours of the end effectors' targets and features in meshcat."""
+
+
+def draw_targets(meshcat: Meshcat, targets: GraspTargets, features: LocatedFeatures | None) -> None:
+    """Targets as spheres (hand frame blue, thumb red, index green) and, smaller and
+    paler, the located features of each end effector."""
+    for name, p in (
+        ("hand_frame", targets.p_WH),
+        ("thumb_tip", targets.p_WT),
+        ("index_tip", targets.p_WI),
+    ):
+        meshcat.SetObject(f"targets/{name}", Sphere(0.012), EFFECTOR_COLORS[name])
+        meshcat.SetTransform(f"targets/{name}", RigidTransform(p))
+    if features is None or features.error:
+        return
+    for e, pts in features.positions_W().items():
+        c = EFFECTOR_COLORS[e]
+        pale = Rgba(c.r(), c.g(), c.b(), 0.45)
+        for i, p in enumerate(pts):
+            meshcat.SetObject(f"features/{e}/{i}", Sphere(0.006), pale)
+            meshcat.SetTransform(f"features/{e}/{i}", RigidTransform(p))

@@ -159,6 +159,18 @@ def object_pose_on_table(
     return RigidTransform(R_WO, [placed.xy[0], placed.xy[1], z])
 
 
+def placed_object(spec: ObjectSpec, X_WO: RigidTransform) -> PlacedObject:
+    """The ``PlacedObject`` (xy, yaw, upright) of a resting pose X_WO: the inverse of
+    ``object_pose_on_table``, e.g. to try an object again where a dataset record had it."""
+    R = X_WO.rotation().matrix()
+    best = max(_UPRIGHT_ROTATIONS, key=lambda u: (R @ _UPRIGHT_ROTATIONS[u].matrix().T)[2, 2])
+    Rz = R @ _UPRIGHT_ROTATIONS[best].matrix().T
+    yaw = float(np.degrees(np.arctan2(Rz[1, 0], Rz[0, 0])))
+    return PlacedObject(
+        name=spec.name, xy=[float(v) for v in X_WO.translation()[:2]], yaw_deg=yaw, upright=best
+    )
+
+
 def footprint_corners(spec: ObjectSpec, X_WO: RigidTransform) -> np.ndarray:
     """World xy of the 8 corners of the object's bounding box (4 x 2 after projection)."""
     h = spec.half_extents()
