@@ -66,6 +66,10 @@ class TrialSample:
     """The object's position (m, world)."""
     R_WO: np.ndarray
     """The object's orientation (3x3)."""
+    touches_hand: bool = False
+    """Some R2 body touches the object (``drake_hiergrasp.scene.contacts``)."""
+    contact_force: float = 0.0
+    """Total contact force between R2 and the object (N)."""
 
 
 @dataclass
@@ -87,7 +91,7 @@ class TrialLog:
     p_WO_end: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
     """The object's position at the end (m, world)."""
     held: bool = False
-    """At the end, some R2 body touches the object (``drake_hiergrasp.scene.contacts``)."""
+    """At the end, some R2 body touches the object (the last sample's ``touches_hand``)."""
     mode_end: Mode = Mode.WAIT
     """The controller's phase at the end."""
     status: str = ""

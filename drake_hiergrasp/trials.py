@@ -56,7 +56,7 @@ from drake_hiergrasp.robot.kinematics import hand_tips_in_hand_frame
 from drake_hiergrasp.robot.r2 import HAND_FRAME
 from drake_hiergrasp.scene.build import build_scene
 from drake_hiergrasp.scene.build import placed_object as placed_object  # callers import it here
-from drake_hiergrasp.scene.contacts import touches
+from drake_hiergrasp.scene.contacts import robot_contact
 from drake_hiergrasp.scene.objects import ObjectSpec, SceneError, load_object_set
 from drake_hiergrasp.scene.scenario import PlacedObject, Scenario, load_scenario
 from drake_hiergrasp.sensing.rgbd import add_rgbd_sensor
@@ -276,10 +276,21 @@ def simulate_trial(
         )
         draw_targets(g.meshcat, targets, feats)
 
+    inspector = g.scene.scene_graph.model_inspector()
+    robot = set(plant.GetBodyIndices(g.scene.r2.model))
+
     def sample() -> TrialSample:
         X = body.EvalPoseInWorld(pc)
+        results = plant.get_contact_results_output_port().Eval(pc)
+        touching, force = robot_contact(plant, inspector, results, body.index(), robot)
         return TrialSample(
-            ctx.get_time(), ctrl.mode(cc), ctrl.stage(cc), X.translation(), X.rotation().matrix()
+            ctx.get_time(),
+            ctrl.mode(cc),
+            ctrl.stage(cc),
+            X.translation(),
+            X.rotation().matrix(),
+            touching,
+            force,
         )
 
     log.samples.append(sample())
@@ -293,13 +304,7 @@ def simulate_trial(
             break
     log.sim_time = ctx.get_time()
     log.p_WO_end = body.EvalPoseInWorld(pc).translation()
-    log.held = touches(
-        plant,
-        g.scene.scene_graph.model_inspector(),
-        plant.get_contact_results_output_port().Eval(pc),
-        body.index(),
-        set(plant.GetBodyIndices(g.scene.r2.model)),
-    )
+    log.held = log.samples[-1].touches_hand
     log.mode_end, log.status = ctrl.mode(cc), ctrl.status(cc)
     log.targets = {
         "hand_frame": targets.p_WH.tolist(),

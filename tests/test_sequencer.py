@@ -1,5 +1,6 @@
 """The grasp sequencer's phases, driven with synthetic kinematics: no plant, no simulator."""
 
+import copy
 import dataclasses
 
 import numpy as np
@@ -19,6 +20,7 @@ from drake_hiergrasp.control.sequencer import (
     GraspSequencer,
     GraspTargets,
     Mode,
+    SequencerState,
 )
 
 P_HP = np.array([0.07, 0.0, -0.01])
@@ -233,3 +235,30 @@ def test_per_type_defaults_are_yaml_on_the_dataclass_defaults():
     assert controller_for("sphere") == box
     cfg = load_controller_config(CONTROLLERS_DIR / "cuboid.yaml", "hand: {timeout: 0.5}")
     assert cfg.hand.timeout == 0.5 and cfg.preshape.opening == 0.05
+
+
+def test_a_copied_state_is_equal_and_independent():
+    # Drake clones the state with deepcopy; SequencerState.__deepcopy__ must copy every field.
+    s = SequencerState(
+        q_d=np.arange(19.0),
+        mode=Mode.CLOSE,
+        t_mode=1.5,
+        phi=0.25,
+        stage=2,
+        q_close=np.arange(12.0),
+        lift_start=np.ones(3),
+        lift_goal=np.full(3, 2.0),
+        targets=_targets(),
+        status="why",
+    )
+    c = copy.deepcopy(s)
+    for f in dataclasses.fields(s):
+        a, b = getattr(s, f.name), getattr(c, f.name)
+        if isinstance(a, np.ndarray):
+            np.testing.assert_array_equal(a, b)
+            assert a is not b
+        elif isinstance(a, GraspTargets):
+            np.testing.assert_array_equal(a.p_WT, b.p_WT)
+            assert a is not b and a.p_WT is not b.p_WT
+        else:
+            assert a == b, f.name

@@ -27,6 +27,7 @@ that holds that state and calls ``GraspSequencer.step`` every period.
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from enum import IntEnum
@@ -163,6 +164,22 @@ class SequencerState:
     """The targets latched at the start."""
     status: str = ""
     """Why the sequencer failed (empty while it has not)."""
+
+    def __deepcopy__(self, memo) -> SequencerState:
+        # Drake clones abstract state with deepcopy at every update: copy the arrays
+        # directly rather than through deepcopy's generic path.
+        return SequencerState(
+            self.q_d.copy(),
+            self.mode,
+            self.t_mode,
+            self.phi,
+            self.stage,
+            self.q_close.copy(),
+            self.lift_start.copy(),
+            self.lift_goal.copy(),
+            copy.deepcopy(self.targets, memo),
+            self.status,
+        )
 
 
 def approach_direction(targets: GraspTargets, p_HP: np.ndarray) -> np.ndarray:

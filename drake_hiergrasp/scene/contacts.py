@@ -2,8 +2,8 @@
 
 ``contact_pairs`` lists every contact (hydroelastic and point) as the two bodies and the
 force between them; the sequenced controller sums the force between the robot and
-everything else (``contact_force_between``), and a trial's log asks whether the object
-still touches the hand (``touches``).
+everything else (``contact_force_between``), and a trial's log records whether the object
+touches the hand and how hard (``robot_contact``).
 """
 
 from __future__ import annotations
@@ -41,9 +41,16 @@ def contact_force_between(plant, inspector, results, robot: Collection) -> float
     return float(total)
 
 
+def robot_contact(plant, inspector, results, body_index, robot: Collection) -> tuple[bool, float]:
+    """Whether any ``robot`` body touches the body ``body_index``, and the total contact
+    force (N) between them."""
+    touching, force = False, 0.0
+    for a, b, f in contact_pairs(plant, inspector, results):
+        if (a == body_index and b in robot) or (b == body_index and a in robot):
+            touching, force = True, force + float(f)
+    return touching, force
+
+
 def touches(plant, inspector, results, body_index, robot: Collection) -> bool:
     """Whether any ``robot`` body is in contact with the body ``body_index``."""
-    return any(
-        (a == body_index and b in robot) or (b == body_index and a in robot)
-        for a, b, _ in contact_pairs(plant, inspector, results)
-    )
+    return robot_contact(plant, inspector, results, body_index, robot)[0]
