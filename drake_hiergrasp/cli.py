@@ -451,7 +451,9 @@ def _numbers(text: str | None, n: int, option: str) -> tuple[float, ...] | None:
     except ValueError:
         values = ()
     if len(values) != n or not all(np.isfinite(values)):
-        raise click.BadParameter(f"expected {n} comma-separated numbers, got '{text}'", param_hint=option)
+        raise click.BadParameter(
+            f"expected {n} comma-separated numbers, got '{text}'", param_hint=option
+        )
     return values
 
 
@@ -530,8 +532,7 @@ def _read_mask(path: Path, label: int | None) -> np.ndarray:
     "--min-plane-fraction",
     type=float,
     default=None,
-    help="Fraction of the depth points a candidate table plane must hold (default: the "
-    "model's).",
+    help="Fraction of the depth points a candidate table plane must hold (default: the model's).",
 )
 @out_option("predict")
 @force_option
@@ -587,7 +588,9 @@ def predict(
     models = [load_model(p) for p in model_paths]
     if min_plane_fraction is not None:
         for m in models:
-            seg = dataclasses.replace(m.perception.segmentation, min_plane_fraction=min_plane_fraction)
+            seg = dataclasses.replace(
+                m.perception.segmentation, min_plane_fraction=min_plane_fraction
+            )
             m.perception = dataclasses.replace(m.perception, segmentation=seg)
     frame = load_frame(color, depth, K, intrinsics, depth_scale, pose)
     target = None

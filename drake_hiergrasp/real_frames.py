@@ -17,6 +17,7 @@ tips' errors are measured.
 from __future__ import annotations
 
 import json
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -169,11 +170,19 @@ class TargetResult:
 
 
 def downscale(frame: RgbdFrame, factor: int = 2) -> RgbdFrame:
-    """The same view at 1/factor resolution (area-averaged colour, nearest depth)."""
+    """The same view at 1/factor resolution, as a lower-resolution camera would see it:
+    colour bilinear, depth the median of each factor x factor block (missing where most of
+    it is missing); deliberately not the perceiver's own resampling."""
     h, w = frame.depth.shape
     size = (w // factor, h // factor)
-    color = cv2.resize(frame.color, size, interpolation=cv2.INTER_AREA)
-    depth = frame.depth[factor // 2 :: factor, factor // 2 :: factor][: size[1], : size[0]]
+    color = cv2.resize(frame.color, size, interpolation=cv2.INTER_LINEAR)
+    blocks = frame.depth[: size[1] * factor, : size[0] * factor].astype(np.float32)
+    blocks = np.where(blocks > 0, blocks, np.nan).reshape(size[1], factor, size[0], factor)
+    blocks = blocks.transpose(0, 2, 1, 3).reshape(size[1], size[0], factor * factor)
+    with warnings.catch_warnings():  # all-missing blocks: NaN, as meant
+        warnings.simplefilter("ignore", RuntimeWarning)
+        depth = np.nanmedian(blocks, axis=2)
+    depth = np.where(np.isnan(blocks).sum(2) > factor * factor // 2, np.nan, depth)
     K = frame.K.copy()
     K[:2] /= factor
     K[0, 2] = (frame.K[0, 2] + 0.5) / factor - 0.5
@@ -205,7 +214,8 @@ def evaluate_target(
     res.points_C = {k: v.tolist() for k, v in pts.items()}
     plane = sg.segmentation.plane_C
     res.below_table = any(float(pts[k] @ plane[:3] + plane[3]) < -0.005 for k in pts)
-    judged: Plausibility = plausibility(pts, frame.depth, frame.K, sg.object_mask, plane)
+    f = sg.frame
+    judged: Plausibility = plausibility(pts, f.depth, f.K, sg.object_mask, plane)
     res.plausible = judged.plausible
     res.plausibility = {
         "reasons": judged.reasons,

@@ -26,6 +26,7 @@ from drake_hiergrasp.features.learning import (
 )
 from drake_hiergrasp.features.tracing import Tracer, perceive_and_trace
 from drake_hiergrasp.perception.backbones import Backbone
+from drake_hiergrasp.perception.masked_cnn import working_frame
 from drake_hiergrasp.perception.segmentation import Segmentation, Target, segment_object
 from drake_hiergrasp.sensing.rgbd import RgbdFrame
 
@@ -111,6 +112,10 @@ class SceneGrasp:
     """Why there is no grasp (None when there is one)."""
     model: GraspModel | None = None
     """The model that made the prediction (of ``choice.object_type``)."""
+    frame: RgbdFrame | None = None
+    """The frame as perceived (``working_frame``: pixels, masks and boxes refer to it)."""
+    scale: float = 1.0
+    """Its pixels per pixel of the frame given."""
 
     @property
     def object_mask(self) -> np.ndarray:
@@ -125,13 +130,17 @@ def grasp_in_scene(
     target: Target | None = None,
     max_objects: int = 8,
 ) -> SceneGrasp:
-    """Grasp points for one object of a real or rendered scene.
+    """Grasp points for one object of a real or rendered scene (perceived at the models'
+    working resolution, ``working_frame``).
 
     With a ``target`` (pixel, box or mask) that object is grasped; without one, every
     object region on the table is scored and the features choose (``choose_object``).
     With several models (one per grasp type) the type whose conv-5 features respond most
     on the object is used. Frame problems (no table, nothing at the target) raise
     ``FrameError``; a prediction that finds no grasp is returned with its reason."""
+    frame, s = working_frame(frame, models[0].perception.working_width)
+    if target is not None:
+        target = target.scaled(s, frame.depth.shape)
     config = models[0].perception.segmentation
     seg = segment_object(frame, config, target)
     choice = choose_object(models, backbone, frame, seg, max_objects)
@@ -139,5 +148,5 @@ def grasp_in_scene(
     try:
         prediction = predict(model, backbone, tracer=choice.tracer)
     except NoGraspError as e:
-        return SceneGrasp(choice, seg, None, str(e), model)
-    return SceneGrasp(choice, seg, prediction, None, model)
+        return SceneGrasp(choice, seg, None, str(e), model, frame, s)
+    return SceneGrasp(choice, seg, prediction, None, model, frame, s)

@@ -42,6 +42,26 @@ class PerceptionConfig:
 
     segmentation: SegmentationConfig = field(default_factory=SegmentationConfig)
     crop: CropConfig = field(default_factory=CropConfig)
+    working_width: int = 640
+    """Frames wider than this (pixels) are resampled to it before a scene is perceived
+    (``working_frame``): the same scene at any resolution gives the same grasp, and the
+    crop, at most a few hundred pixels of the frame, loses nothing it would keep."""
+
+
+def working_frame(frame: RgbdFrame, width: int) -> tuple[RgbdFrame, float]:
+    """``frame`` resampled to ``width`` pixels across (colour area-averaged, depth nearest,
+    K scaled), and the scale factor; frames no wider are returned as they are."""
+    h, w = frame.depth.shape
+    if w <= width:
+        return frame, 1.0
+    size = (int(width), max(1, int(round(h * width / w))))
+    sx, sy = size[0] / w, size[1] / h
+    color = cv2.resize(frame.color, size, interpolation=cv2.INTER_AREA)
+    depth = cv2.resize(frame.depth, size, interpolation=cv2.INTER_NEAREST)
+    K = np.array(frame.K, float)
+    K[0, 0], K[1, 1] = K[0, 0] * sx, K[1, 1] * sy
+    K[0, 2], K[1, 2] = (K[0, 2] + 0.5) * sx - 0.5, (K[1, 2] + 0.5) * sy - 0.5
+    return RgbdFrame(color, depth, K, frame.X_WC), sx
 
 
 @dataclass

@@ -97,6 +97,17 @@ class Target:
         if sum(given) != 1:
             raise FrameError("a target is exactly one of a pixel, a box or a mask")
 
+    def scaled(self, s: float, shape: tuple[int, int]) -> Target:
+        """The same target in a frame resampled by ``s`` to ``shape`` (H, W)."""
+        if s == 1.0:
+            return self
+        if self.mask is not None:
+            m = cv2.resize(self.mask.astype(np.uint8), shape[::-1], interpolation=cv2.INTER_NEAREST)
+            return Target(mask=m > 0)
+        if self.roi is not None:
+            return Target(roi=tuple(float(x) * s for x in self.roi))
+        return Target(at=tuple((float(x) + 0.5) * s - 0.5 for x in self.at))
+
     def region(self, shape: tuple[int, int]) -> np.ndarray:
         """(H, W) bool: the pixels the target names (a pixel: that pixel)."""
         h, w = shape
