@@ -31,6 +31,9 @@ class CropConfig:
     """Side of the square network input (pixels)."""
     margin: float = 0.2
     """Margin around the mask's bounding box, as a fraction of its larger side."""
+    quantum: int = 16
+    """Crop centre and side on a grid of this many pixels (of an image 640 pixels wide;
+    0: no grid), so that masks a pixel or two apart give the same network input."""
     min_side: int = 96
     """Smallest crop side in frame pixels of an image 640 pixels wide, scaled with the
     image's width (tiny objects are not blown up beyond this)."""
@@ -94,8 +97,14 @@ def crop_transform(mask: np.ndarray, config: CropConfig) -> np.ndarray:
     rows, cols = np.nonzero(mask)
     r0, r1, c0, c1 = rows.min(), rows.max(), cols.min(), cols.max()
     side = max(r1 - r0 + 1, c1 - c0 + 1)
-    side = max(side * (1 + 2 * config.margin), config.min_side * mask.shape[1] / 640)
+    scale = mask.shape[1] / 640
+    side = max(side * (1 + 2 * config.margin), config.min_side * scale)
     cu, cv = (c0 + c1) / 2, (r0 + r1) / 2
+    if config.quantum > 0:
+        # On a grid, a mask that changes by a pixel or two gives the same crop.
+        q = config.quantum * scale
+        side = np.ceil(side / q) * q
+        cu, cv = np.round(cu / q) * q, np.round(cv / q) * q
     s = config.size / side
     # Pixel centres: crop pixel j covers frame u = cu + (j + 0.5 - S/2) / s - 0.5.
     return np.array(
