@@ -14,20 +14,19 @@ from pathlib import Path
 import click
 import numpy as np
 
-from drake_hiergrasp.dataset.store import DatasetError
-from drake_hiergrasp.features.model_io import ModelFileError
-from drake_hiergrasp.scene.objects import SceneError
-from drake_hiergrasp.sensing.rgbd import FrameError
+from drake_hiergrasp.errors import FrameError, HiergraspError, UsageError
 
 USER_ERRORS = (
-    ModelFileError,
-    SceneError,
-    FrameError,
-    DatasetError,
+    HiergraspError,
     FileNotFoundError,
     FileExistsError,
+    NotADirectoryError,
+    IsADirectoryError,
     ValueError,
 )
+"""Errors printed as one line with exit status 2 (a usage or input problem; 1 is kept for
+a grasp that was tried and failed). ``HiergraspError`` is the project's own type (see
+``drake_hiergrasp.errors``); the others are what the standard library raises for paths."""
 
 
 DEFAULT_DATASET = Path("data") / "r2_grasps.h5"

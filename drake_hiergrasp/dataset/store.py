@@ -37,6 +37,7 @@ import numpy as np
 from pydrake.math import RigidTransform
 
 from drake_hiergrasp import __version__
+from drake_hiergrasp.errors import DatasetError
 from drake_hiergrasp.sensing.rgbd import RgbdFrame
 
 FORMAT = "drake_hiergrasp.r2_grasp_dataset"
@@ -61,10 +62,6 @@ SCALAR_FIELDS = {
 REQUIRED = (
     tuple(IMAGE_FIELDS) + tuple(ARRAY_FIELDS) + STRING_FIELDS + tuple(SCALAR_FIELDS) + ("q", "X_CF")
 )
-
-
-class DatasetError(ValueError):
-    """A dataset file is unusable; the message says why and what to do."""
 
 
 @dataclass

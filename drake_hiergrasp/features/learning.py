@@ -32,6 +32,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
+from drake_hiergrasp.errors import LearningError
 from drake_hiergrasp.features import parallel
 from drake_hiergrasp.features.tracing import Tracer, perceive_and_trace
 from drake_hiergrasp.perception.backbones import Backbone
@@ -42,10 +43,6 @@ EFFECTORS = ("hand_frame", "thumb_tip", "index_tip")
 METHODS = ("hier-feat", "baseline", "indv-filter", "conv5-filter", "conv5-max")
 # Which layer's features each end effector is associated with (paper Section IV-B).
 EFFECTOR_LEVEL = {"hand_frame": 4, "thumb_tip": 3, "index_tip": 3}
-
-
-class LearningError(ValueError):
-    """Learning or prediction cannot proceed; the message says why."""
 
 
 @dataclass

@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from drake_hiergrasp import __version__
+from drake_hiergrasp.errors import ModelFileError
 from drake_hiergrasp.features.learning import (
     EFFECTORS,
     EffectorModel,
@@ -28,10 +29,6 @@ from drake_hiergrasp.perception.segmentation import SegmentationConfig
 
 MODEL_FORMAT = "drake_hiergrasp.grasp_model"
 MODEL_VERSION = 1
-
-
-class ModelFileError(ValueError):
-    """A model file cannot be used; the message says why and what to do."""
 
 
 def save_model(model: GraspModel, path: str | Path, overwrite: bool = False) -> Path:

@@ -28,9 +28,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-
-class BackboneError(ValueError):
-    """A backbone or its weights cannot be used; the message says what to do."""
+from drake_hiergrasp.errors import BackboneError
 
 
 @dataclass(frozen=True)

@@ -37,6 +37,7 @@ from pydrake.math import RigidTransform
 from pydrake.multibody.plant import CoulombFriction, MultibodyPlant
 from pydrake.multibody.tree import SpatialInertia, UnitInertia
 
+from drake_hiergrasp.errors import SceneError
 from drake_hiergrasp.paths import MODELS_DIR
 from drake_hiergrasp.scene import textures
 
@@ -44,10 +45,6 @@ SHAPES = ("cuboid", "cylinder", "sphere", "ellipsoid")
 SIZE_LENGTHS = {"cuboid": 3, "cylinder": 2, "sphere": 1, "ellipsoid": 3}
 OBJECT_HYDROELASTIC_MODULUS = 5e6  # Pa (DESIGN.md: objects 5e6, fingers 1e6)
 MESH_RESOLUTION_HINT = 0.005  # m
-
-
-class SceneError(ValueError):
-    """A scene, object or scenario description is wrong; the message names the field."""
 
 
 @dataclass

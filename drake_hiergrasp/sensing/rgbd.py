@@ -15,6 +15,7 @@ from pydrake.math import RigidTransform
 from pydrake.systems.framework import Context, DiagramBuilder
 from pydrake.systems.sensors import CameraConfig, RgbdSensor
 
+from drake_hiergrasp.errors import FrameError
 from drake_hiergrasp.robot.r2 import CAMERA_FRAME
 
 
@@ -35,10 +36,6 @@ class RgbdFrame:
 
     def __post_init__(self):
         validate_frame(self.color, self.depth, self.K)
-
-
-class FrameError(ValueError):
-    """An RGB-D frame is unusable; the message says what is wrong and what to do."""
 
 
 def validate_frame(color: np.ndarray, depth: np.ndarray, K: np.ndarray) -> None:
