@@ -14,7 +14,7 @@ from pathlib import Path
 import click
 import numpy as np
 
-from drake_hiergrasp.errors import FrameError, HiergraspError, UsageError
+from drake_hiergrasp.errors import FrameError, HiergraspError
 
 USER_ERRORS = (
     HiergraspError,

@@ -130,7 +130,9 @@ def check_intrinsics(
     if fx <= 0 or fy <= 0:
         raise error(f"{where}: the focal lengths fx={fx:g}, fy={fy:g} must be positive (pixels)")
     if np.abs(K[2] - [0, 0, 1]).max() > 1e-9 or K[1, 0] != 0:
-        raise error(f"{where}: intrinsics K must have the form [[fx, s, cx], [0, fy, cy], [0, 0, 1]]")
+        raise error(
+            f"{where}: intrinsics K must have the form [[fx, s, cx], [0, fy, cy], [0, 0, 1]]"
+        )
     if image_size is not None:
         h, w = image_size
         m = PRINCIPAL_POINT_MARGIN

@@ -15,7 +15,12 @@ from drake_hiergrasp.dataset.generate import (
     plan_jobs,
 )
 from drake_hiergrasp.dataset.inspect import inspect, project
-from drake_hiergrasp.dataset.store import DatasetError, DatasetWriter, GraspDataset
+from drake_hiergrasp.dataset.store import (
+    DatasetError,
+    DatasetWriter,
+    GraspDataset,
+    seal_dataset,
+)
 from drake_hiergrasp.robot.r2 import HAND_FRAME, R2Config, add_r2
 
 
@@ -196,12 +201,16 @@ def test_reader_rejects_truncated_other_version_and_incomplete(tiny_dataset, tmp
     shutil.copy(path, other)
     with h5py.File(other, "a") as f:
         f.attrs["schema_version"] = 9
+    with pytest.raises(DatasetError, match="checksum does not match"):
+        GraspDataset.open(other)  # edited without re-sealing
+    seal_dataset(other)
     with pytest.raises(DatasetError, match="schema version 9"):
         GraspDataset.open(other)
     missing = tmp_path / "missing.h5"
     shutil.copy(path, missing)
     with h5py.File(missing, "a") as f:
         del f["p_CT"]
+    seal_dataset(missing)
     with pytest.raises(DatasetError, match="p_CT"):
         GraspDataset.open(missing)
     with pytest.raises(DatasetError, match="no dataset"):

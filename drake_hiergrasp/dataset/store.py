@@ -20,13 +20,26 @@ Layout (N records, H x W images, M hand frames)::
 
 ``split`` is ``single`` (one object on the table), ``clutter`` (the target among
 distractors) or ``novel`` (objects never used in training). ``lights`` and
-``scene_objects`` are JSON. Readers refuse other schema versions, truncated files and
-missing fields with a ``DatasetError`` that says what to do.
+``scene_objects`` are JSON.
+
+**Integrity.** The file starts with a 512-byte HDF5 user block (HDF5 itself skips it) that
+holds a seal written after the file is closed: a magic line, the schema version, the
+file's length and the SHA-256 of every byte after the user block. ``GraspDataset.open``
+checks the seal *before* h5py parses anything (a damaged HDF5 file can make the HDF5
+library spin for minutes while reading attributes, out of reach of Ctrl-C), then checks
+every field's kind, shape and dtype, the attributes' JSON, and the geometry of every
+record (poses rigid within ``errors.RIGID_TOL``, intrinsics with positive focal lengths
+and the principal point in the image, finite positions and joints). Readers refuse other
+schema versions, unsealed (older) files, truncated or corrupt files and missing or
+malformed fields with a ``DatasetError`` naming the file and field and saying what to do.
+Anyone who edits a dataset on purpose (with h5py) re-seals it with ``seal_dataset``.
 """
 
 from __future__ import annotations
 
 import datetime
+import fcntl
+import hashlib
 import json
 import os
 from dataclasses import dataclass
@@ -37,11 +50,16 @@ import numpy as np
 from pydrake.math import RigidTransform
 
 from drake_hiergrasp import __version__
-from drake_hiergrasp.errors import DatasetError
+from drake_hiergrasp.errors import DatasetError, check_intrinsics, check_rigid
 from drake_hiergrasp.sensing.rgbd import RgbdFrame
 
 FORMAT = "drake_hiergrasp.r2_grasp_dataset"
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
+"""2: sealed (user-block checksum), see the module docstring. 1: unsealed."""
+USERBLOCK = 512
+SEAL_MAGIC = b"DRAKE_HIERGRASP_DATASET_SEAL\n"
+HDF5_SIGNATURE = b"\x89HDF\r\n\x1a\n"
+REBUILD = "rebuild it with 'hiergrasp dataset build --force'"
 
 IMAGE_FIELDS = {"color": np.uint8, "depth": np.float32, "label": np.int16}
 ARRAY_FIELDS = {
@@ -102,6 +120,87 @@ def _str_dtype():
     return h5py.string_dtype(encoding="utf-8")
 
 
+def _sha256_after_userblock(path: Path) -> tuple[str, int]:
+    """SHA-256 of the bytes after the user block, and the file's length (read in chunks,
+    so Ctrl-C stops it)."""
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        fh.seek(USERBLOCK)
+        while chunk := fh.read(1 << 20):
+            h.update(chunk)
+        length = fh.tell()
+    return h.hexdigest(), length
+
+
+def seal_dataset(path: str | Path) -> None:
+    """Writes the seal (schema version, length, SHA-256) into the file's user block.
+
+    The writer does this when it closes; call it after editing a dataset with h5py."""
+    path = Path(path)
+    digest, length = _sha256_after_userblock(path)
+    record = (
+        SEAL_MAGIC
+        + json.dumps(
+            {"schema_version": SCHEMA_VERSION, "length": length, "sha256": digest}
+        ).encode()
+    )
+    with open(path, "r+b") as fh:
+        head = fh.read(USERBLOCK)
+        if len(head) < USERBLOCK or head.startswith(HDF5_SIGNATURE):
+            raise DatasetError(f"{path} has no user block to hold a seal; {REBUILD}")
+        fh.seek(0)
+        fh.write(record.ljust(USERBLOCK, b"\n"))
+
+
+def verify_seal(path: Path) -> None:
+    """Raises ``DatasetError`` unless ``path`` carries a seal that matches its bytes."""
+    try:
+        with open(path, "rb") as fh:
+            head = fh.read(USERBLOCK)
+    except OSError as e:
+        raise DatasetError(f"cannot read dataset {path}: {e.strerror or e}") from None
+    if head.startswith(HDF5_SIGNATURE):
+        raise DatasetError(
+            f"{path} is an unsealed dataset (schema version 1, written by an older "
+            f"drake_hiergrasp, no checksum to verify it against); {REBUILD}"
+        )
+    if not head.startswith(SEAL_MAGIC):
+        why = "it is empty" if not head else "it does not start with a dataset seal"
+        raise DatasetError(
+            f"cannot read dataset {path}: {why}, so it is not an R2 grasp dataset or it is "
+            f"corrupt; {REBUILD}"
+        )
+    try:
+        seal = json.loads(head[len(SEAL_MAGIC) :].rstrip(b"\n\x00 ").decode())
+        version, length, digest = seal["schema_version"], seal["length"], seal["sha256"]
+        if not (isinstance(version, int) and isinstance(length, int) and isinstance(digest, str)):
+            raise TypeError
+    except (ValueError, KeyError, TypeError, UnicodeDecodeError):
+        raise DatasetError(f"cannot read dataset {path}: its seal is damaged; {REBUILD}") from None
+    if version != SCHEMA_VERSION:
+        raise DatasetError(
+            f"{path} has schema version {version}, this drake_hiergrasp reads version "
+            f"{SCHEMA_VERSION}; {REBUILD}"
+        )
+    size = path.stat().st_size
+    if size < length:
+        raise DatasetError(
+            f"cannot read dataset {path}: it is truncated ({size} of {length} bytes); {REBUILD}"
+        )
+    if size > length:
+        raise DatasetError(
+            f"cannot read dataset {path}: it has {size - length} bytes more than it was "
+            f"written with; it is corrupt, {REBUILD}"
+        )
+    actual, _ = _sha256_after_userblock(path)
+    if actual != digest:
+        raise DatasetError(
+            f"cannot read dataset {path}: its checksum does not match (the file is corrupt, "
+            f"or was edited without re-sealing: drake_hiergrasp.dataset.store.seal_dataset); "
+            f"{REBUILD}"
+        )
+
+
 class DatasetWriter:
     """Appends records to a new dataset file; never overwrites an existing one.
 
@@ -126,7 +225,15 @@ class DatasetWriter:
             )
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self.partial = self.path.with_name(self.path.name + ".partial")
-        self.f = h5py.File(self.partial, "w")
+        self._lock = _lock_or_refuse(self.path)
+        try:
+            self.f = h5py.File(self.partial, "w", userblock_size=USERBLOCK)
+        except OSError as e:
+            self._lock.close()
+            raise DatasetError(
+                f"cannot write dataset {self.partial}: {e.strerror or e}; check the folder "
+                "is writable"
+            ) from None
         self.f.attrs.update(
             format=FORMAT,
             schema_version=SCHEMA_VERSION,
@@ -207,7 +314,11 @@ class DatasetWriter:
         """Finishes the file and moves it to its final path."""
         self.f.attrs["num_records"] = self.n
         self.f.close()
-        os.replace(self.partial, self.path)
+        try:
+            seal_dataset(self.partial)
+            os.replace(self.partial, self.path)
+        finally:
+            _release(self._lock)
         return self.path
 
     def abort(self) -> None:
@@ -216,6 +327,27 @@ class DatasetWriter:
             self.f.close()
         finally:
             self.partial.unlink(missing_ok=True)
+            _release(self._lock)
+
+
+def _lock_or_refuse(path: Path):
+    """An exclusive lock on ``<path>.lock`` held while a writer builds ``path``: a second
+    build of the same file is refused with a clear line instead of colliding."""
+    lock = open(path.with_name(path.name + ".lock"), "a")  # noqa: SIM115 (held open)
+    try:
+        fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        lock.close()
+        raise DatasetError(
+            f"another build is writing {path} right now; wait for it to finish or choose "
+            "another --out"
+        ) from None
+    return lock
+
+
+def _release(lock) -> None:
+    Path(lock.name).unlink(missing_ok=True)
+    lock.close()
 
 
 class GraspDataset:
@@ -229,64 +361,44 @@ class GraspDataset:
     def __init__(self, path: Path, f: h5py.File):
         self.path = path
         self.f = f
-        self.joint_names = json.loads(f.attrs["joint_names"])
-        self.hand_frames = json.loads(f.attrs["hand_frames"])
-        self.config = json.loads(f.attrs["config"])
+        self.joint_names = _json_attr(path, f, "joint_names", list, str)
+        self.hand_frames = _json_attr(path, f, "hand_frames", list, str)
+        self.config = _json_attr(path, f, "config", dict)
         self._meta = {
-            name: np.array([s.decode() if isinstance(s, bytes) else s for s in f[name][()]])
+            name: np.array([_decode(s) for s in f[name][()]], dtype=object).astype(str)
             for name in ("object_name", "object_type", "split", "record_id")
         }
 
     @classmethod
     def open(cls, path: str | Path) -> GraspDataset:
-        """Opens and checks a dataset file."""
+        """Opens and checks a dataset file (see the module docstring)."""
         path = Path(path)
+        if path.is_dir():
+            raise DatasetError(f"{path} is a folder, not a dataset file; give the .h5 file")
         if not path.is_file():
             raise DatasetError(f"no dataset at {path}; build one with 'hiergrasp dataset build'")
+        verify_seal(path)
         try:
             f = h5py.File(path, "r")
         except OSError as e:
             msg = str(e)
             why = "it is truncated" if "truncated" in msg else "it is not a readable HDF5 file"
             raise DatasetError(
-                f"cannot read dataset {path}: {why} ({msg.splitlines()[0]}); "
-                "rebuild it with 'hiergrasp dataset build'"
+                f"cannot read dataset {path}: {why} ({msg.splitlines()[0]}); {REBUILD}"
             ) from None
         try:
-            if f.attrs.get("format") != FORMAT:
-                raise DatasetError(
-                    f"{path} is not an R2 grasp dataset (format attribute "
-                    f"{f.attrs.get('format')!r})"
-                )
-            version = int(f.attrs.get("schema_version", -1))
-            if version != SCHEMA_VERSION:
-                raise DatasetError(
-                    f"{path} has schema version {version}, this drake_hiergrasp reads "
-                    f"version {SCHEMA_VERSION}; rebuild it with 'hiergrasp dataset build'"
-                )
-            missing = [k for k in REQUIRED if k not in f]
-            if missing:
-                raise DatasetError(
-                    f"{path} lacks the fields {missing}; it is incomplete, rebuild it"
-                )
-            n = int(f.attrs.get("num_records", -1))
-            lengths = {k: f[k].shape[0] for k in REQUIRED}
-            if n < 0 or any(v != n for v in lengths.values()):
-                raise DatasetError(
-                    f"{path} is inconsistent (num_records {n}, field "
-                    f"lengths {sorted(set(lengths.values()))}); rebuild it"
-                )
-            for name in ("joint_names", "hand_frames", "config"):
-                if name not in f.attrs:
-                    raise DatasetError(f"{path} lacks the attribute '{name}'; rebuild it")
-            return cls(path, f)
+            _check_structure(path, f)
+            ds = cls(path, f)
+            _check_values(ds)
+            return ds
         except DatasetError:
             f.close()
             raise
-        except (OSError, KeyError) as e:
+        except (OSError, KeyError, ValueError, TypeError, RuntimeError) as e:
             f.close()
             raise DatasetError(
-                f"cannot read dataset {path}: {e}; it is probably truncated or corrupt, rebuild it"
+                f"cannot read dataset {path}: {type(e).__name__}: {_first_line(e)}; it is "
+                f"probably corrupt, {REBUILD}"
             ) from None
 
     def close(self) -> None:
@@ -350,15 +462,26 @@ class GraspDataset:
         return self._meta[field]
 
     def __getitem__(self, i: int) -> GraspRecord:
+        if not isinstance(i, int | np.integer):
+            raise TypeError(f"record index must be an integer, got {type(i).__name__}")
         if not -len(self) <= i < len(self):
             raise IndexError(f"record {i} of {len(self)}")
+        i = int(i) % len(self)
         f = self.f
+        where = f"{self.path}: record {i}"
         try:
+            depth = f["depth"][i]
+            bad = ~np.isnan(depth) & ~(np.isfinite(depth) & (depth > 0))
+            if bad.any():
+                raise DatasetError(
+                    f"{where}: field 'depth' holds {int(bad.sum())} infinite or non-positive "
+                    f"values (metres, NaN = no return); {REBUILD}"
+                )
             frame = RgbdFrame(
                 f["color"][i],
-                f["depth"][i],
+                depth,
                 f["K"][i],
-                RigidTransform(f["X_WC"][i]),
+                RigidTransform(check_rigid(f["X_WC"][i], f"{where}: field 'X_WC'", DatasetError)),
                 f["label"][i].astype(np.int32),
             )
             X_CF = f["X_CF"][i]
@@ -368,7 +491,9 @@ class GraspDataset:
                 object_name=str(self._meta["object_name"][i]),
                 object_type=str(self._meta["object_type"][i]),
                 frame=frame,
-                X_WO=RigidTransform(f["X_WO"][i]),
+                X_WO=RigidTransform(
+                    check_rigid(f["X_WO"][i], f"{where}: field 'X_WO'", DatasetError)
+                ),
                 q=f["q"][i],
                 joint_names=self.joint_names,
                 X_CF={n: X_CF[k] for k, n in enumerate(self.hand_frames)},
@@ -376,18 +501,166 @@ class GraspDataset:
                 p_CT=f["p_CT"][i],
                 p_CI=f["p_CI"][i],
                 object_label=int(f["object_label"][i]),
-                lights=json.loads(_decode(f["lights"][i])),
-                scene_objects=json.loads(_decode(f["scene_objects"][i])),
+                lights=_json_list(f["lights"][i], f"{where}: field 'lights'"),
+                scene_objects=_json_list(f["scene_objects"][i], f"{where}: field 'scene_objects'"),
                 seed=int(f["seed"][i]),
                 demo_attempts=int(f["demo_attempts"][i]),
                 demo_min_distance=float(f["demo_min_distance"][i]),
             )
-        except OSError as e:
+        except DatasetError:
+            raise
+        except (OSError, ValueError, TypeError, KeyError, RuntimeError) as e:
             raise DatasetError(
-                f"cannot read record {i} of {self.path}: {e}; the file is "
-                "probably truncated or corrupt, rebuild it"
+                f"cannot read record {i} of {self.path}: {_first_line(e)}; the file is "
+                f"probably corrupt, {REBUILD}"
             ) from None
 
 
+def _first_line(e: BaseException) -> str:
+    text = str(e).strip()
+    return text.splitlines()[0] if text else type(e).__name__
+
+
+def _json_attr(path: Path, f: h5py.File, name: str, kind: type, item: type | None = None):
+    """A JSON attribute of the file, checked to be a ``kind`` (of ``item``s)."""
+    if name not in f.attrs:
+        raise DatasetError(f"{path} lacks the attribute '{name}'; {REBUILD}")
+    raw = f.attrs[name]
+    if isinstance(raw, np.ndarray) and raw.shape == ():
+        raw = raw[()]
+    if not isinstance(raw, str | bytes):
+        raise DatasetError(f"{path}: attribute '{name}' must be JSON text; {REBUILD}")
+    try:
+        value = json.loads(_decode(raw))
+    except (ValueError, UnicodeDecodeError) as e:
+        raise DatasetError(
+            f"{path}: attribute '{name}' is not valid JSON ({e}); {REBUILD}"
+        ) from None
+    if not isinstance(value, kind) or (item and not all(isinstance(v, item) for v in value)):
+        what = kind.__name__ + (f" of {item.__name__}" if item else "")
+        raise DatasetError(
+            f"{path}: attribute '{name}' must be a JSON {what}, got {type(value).__name__}; "
+            f"{REBUILD}"
+        )
+    return value
+
+
+def _json_list(raw, where: str) -> list[dict]:
+    try:
+        value = json.loads(_decode(raw))
+    except (ValueError, UnicodeDecodeError) as e:
+        raise DatasetError(f"{where} is not valid JSON ({e}); {REBUILD}") from None
+    if not isinstance(value, list) or not all(isinstance(v, dict) for v in value):
+        raise DatasetError(f"{where} must be a JSON list of objects; {REBUILD}")
+    return value
+
+
+def _scalar_attr(f: h5py.File, name: str):
+    v = f.attrs.get(name)
+    if isinstance(v, np.ndarray) and v.shape == ():
+        v = v[()]
+    return v
+
+
+def _check_structure(path: Path, f: h5py.File) -> None:
+    """Every field present, an array (not a group), with its rank, shape and dtype."""
+    fmt = _scalar_attr(f, "format")
+    if isinstance(fmt, bytes):
+        fmt = fmt.decode("utf-8", "replace")
+    if fmt != FORMAT:
+        raise DatasetError(f"{path} is not an R2 grasp dataset (format attribute {fmt!r})")
+    version = _scalar_attr(f, "schema_version")
+    if not isinstance(version, int | np.integer) or int(version) != SCHEMA_VERSION:
+        raise DatasetError(
+            f"{path} has schema version {version!r}, this drake_hiergrasp reads version "
+            f"{SCHEMA_VERSION}; {REBUILD}"
+        )
+    missing = [k for k in REQUIRED if k not in f]
+    if missing:
+        raise DatasetError(f"{path} lacks the fields {missing}; it is incomplete, {REBUILD}")
+    for k in REQUIRED:
+        if not isinstance(f[k], h5py.Dataset):
+            raise DatasetError(
+                f"{path}: field '{k}' is a {type(f[k]).__name__}, not an array; {REBUILD}"
+            )
+    n = _scalar_attr(f, "num_records")
+    if not isinstance(n, int | np.integer) or n < 0:
+        raise DatasetError(f"{path}: attribute 'num_records' is {n!r}, not a count; {REBUILD}")
+    n = int(n)
+    color = f["color"].shape
+    if len(color) != 4 or color[3] != 3 or min(color[1:3], default=0) < 1:
+        raise DatasetError(f"{path}: field 'color' has shape {color}, expected (N, H, W, 3)")
+    h, w = color[1:3]
+    expected = {
+        "color": ((n, h, w, 3), "u1"),
+        "depth": ((n, h, w), "f4"),
+        "label": ((n, h, w), "i2"),
+        **{k: ((n, *shape), "f8") for k, shape in ARRAY_FIELDS.items()},
+        "q": ((n, None), "f8"),
+        "X_CF": ((n, None, 4, 4), "f8"),
+        **{k: ((n,), np.dtype(t).str[1:]) for k, t in SCALAR_FIELDS.items()},
+    }
+    for k, (shape, dtype) in expected.items():
+        ds = f[k]
+        if len(ds.shape) != len(shape) or any(
+            a is not None and a != b for a, b in zip(shape, ds.shape)
+        ):
+            want = tuple("*" if a is None else a for a in shape)
+            raise DatasetError(
+                f"{path}: field '{k}' has shape {ds.shape}, expected {want} "
+                f"(num_records {n}); {REBUILD}"
+            )
+        if ds.dtype.str[1:] != dtype:
+            raise DatasetError(
+                f"{path}: field '{k}' has dtype {ds.dtype}, expected {np.dtype(dtype)}; {REBUILD}"
+            )
+    for k in STRING_FIELDS:
+        ds = f[k]
+        if ds.shape != (n,) or h5py.check_string_dtype(ds.dtype) is None:
+            raise DatasetError(
+                f"{path}: field '{k}' must be {n} strings, got shape {ds.shape} dtype "
+                f"{ds.dtype}; {REBUILD}"
+            )
+
+
+def _check_values(ds: GraspDataset) -> None:
+    """The per-record geometry, joint values and labels (small arrays, read whole)."""
+    path, f = ds.path, ds.f
+    n = len(ds)
+    if f["q"].shape[1] != len(ds.joint_names):
+        raise DatasetError(
+            f"{path}: field 'q' has {f['q'].shape[1]} joints and 'joint_names' "
+            f"{len(ds.joint_names)}; {REBUILD}"
+        )
+    if f["X_CF"].shape[1] != len(ds.hand_frames) or len(set(ds.hand_frames)) != len(ds.hand_frames):
+        raise DatasetError(
+            f"{path}: field 'X_CF' has {f['X_CF'].shape[1]} hand frames and 'hand_frames' "
+            f"names {len(ds.hand_frames)} (distinct: {len(set(ds.hand_frames))}); {REBUILD}"
+        )
+    h, w = f["color"].shape[1:3]
+    K, X_WC, X_WO, X_CF = (f[k][()] for k in ("K", "X_WC", "X_WO", "X_CF"))
+    for i in range(n):
+        where = f"{path}: record {i}"
+        check_intrinsics(K[i], (h, w), f"{where}: field 'K'", DatasetError)
+        check_rigid(X_WC[i], f"{where}: field 'X_WC'", DatasetError)
+        check_rigid(X_WO[i], f"{where}: field 'X_WO'", DatasetError)
+        for k, name in enumerate(ds.hand_frames):
+            check_rigid(X_CF[i, k], f"{where}: field 'X_CF' ({name})", DatasetError)
+    for k in ("p_CH", "p_CT", "p_CI", "q"):
+        v = f[k][()]
+        if not np.isfinite(v).all():
+            bad = int(np.nonzero(~np.isfinite(v).reshape(n, -1).all(axis=1))[0][0])
+            raise DatasetError(f"{path}: record {bad}: field '{k}' holds NaN or inf; {REBUILD}")
+    for k, allowed in (
+        ("split", ("single", "clutter", "novel")),
+        ("object_type", ("cylinder", "cuboid")),
+    ):
+        bad = [v for v in ds._meta[k] if v not in allowed]
+        if bad:
+            raise DatasetError(
+                f"{path}: field '{k}' holds {bad[0]!r}, not one of {allowed}; {REBUILD}"
+            )
+
+
 def _decode(s) -> str:
-    return s.decode() if isinstance(s, bytes) else s
+    return s.decode("utf-8") if isinstance(s, bytes) else s
