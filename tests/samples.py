@@ -104,3 +104,41 @@ def write_frame_files(folder: Path) -> dict[str, Path]:
         + "\n"
     )
     return files
+
+
+def model():
+    """A small synthetic hier-feat ``GraspModel`` (squeezenet1_1 roles, 3 demonstrations)."""
+    from drake_hiergrasp.features.learning import (
+        EFFECTORS,
+        EffectorModel,
+        FeatureConfig,
+        GraspModel,
+        HandPosture,
+    )
+    from drake_hiergrasp.robot.r2 import HAND_JOINTS
+
+    rng = np.random.default_rng(5)
+    feats = [(1,), (1, 3), (1, 3, 4), (2, 7, 9)]
+    effectors = {}
+    for e in EFFECTORS:
+        offs = rng.normal(0, 0.05, (len(feats), 3, 3))
+        offs[0, 1] = np.nan  # not located in one demonstration
+        effectors[e] = EffectorModel(list(feats), offs, rng.uniform(1e-4, 1e-3, len(feats)))
+    return GraspModel(
+        method="hier-feat",
+        object_type="cylinder",
+        backbone="squeezenet1_1",
+        roles=("fire7", "fire8", "fire9"),
+        config=FeatureConfig(),
+        conv5=[1, 2],
+        tree={"1": [3], "2": [7], "1/3": [4], "2/7": [9]},
+        effectors=effectors,
+        training_records=["rec0", "rec1", "rec2"],
+        posture=HandPosture(np.eye(3), np.zeros(len(HAND_JOINTS)), np.array([0.0, 0.02, 0.0])),
+    )
+
+
+def write_model(path: Path) -> Path:
+    from drake_hiergrasp.features.model_io import save_model
+
+    return save_model(model(), path, overwrite=True)
