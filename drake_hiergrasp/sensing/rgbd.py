@@ -15,7 +15,7 @@ from pydrake.math import RigidTransform
 from pydrake.systems.framework import Context, DiagramBuilder
 from pydrake.systems.sensors import CameraConfig, RgbdSensor
 
-from drake_hiergrasp.errors import FrameError
+from drake_hiergrasp.errors import FrameError, check_intrinsics, check_rigid
 from drake_hiergrasp.robot.r2 import CAMERA_FRAME
 
 
@@ -35,11 +35,14 @@ class RgbdFrame:
     """(H, W) int32 render labels (simulation only): the body index of what each pixel sees."""
 
     def __post_init__(self):
-        validate_frame(self.color, self.depth, self.K)
+        validate_frame(self.color, self.depth, self.K, self.X_WC)
 
 
-def validate_frame(color: np.ndarray, depth: np.ndarray, K: np.ndarray) -> None:
-    """Raises ``FrameError`` for wrong shapes or dtypes, mismatched sizes, bad intrinsics."""
+def validate_frame(
+    color: np.ndarray, depth: np.ndarray, K: np.ndarray, X_WC: RigidTransform | None = None
+) -> None:
+    """Raises ``FrameError`` for wrong shapes or dtypes, mismatched sizes, bad intrinsics
+    (see ``errors.check_intrinsics``) or a camera pose that is not rigid."""
     if not isinstance(color, np.ndarray) or color.ndim != 3 or color.shape[2] != 3:
         raise FrameError(
             f"color must be an (H, W, 3) RGB array, got shape {getattr(color, 'shape', None)}"
@@ -63,9 +66,11 @@ def validate_frame(color: np.ndarray, depth: np.ndarray, K: np.ndarray) -> None:
             f"color {color.shape[:2]} and depth {depth.shape} differ in size; "
             "register the depth image to the color camera first"
         )
-    K = np.asarray(K)
-    if K.shape != (3, 3) or not np.isfinite(K).all() or K[0, 0] <= 0 or K[1, 1] <= 0:
-        raise FrameError(f"intrinsics K must be a 3x3 matrix with positive fx, fy, got {K}")
+    check_intrinsics(K, depth.shape, "frame", FrameError)
+    if X_WC is not None:
+        if not isinstance(X_WC, RigidTransform):
+            raise FrameError(f"X_WC must be a RigidTransform, got {type(X_WC).__name__}")
+        check_rigid(X_WC.GetAsMatrix4(), "frame: camera pose X_WC", FrameError)
 
 
 def intrinsics_matrix(config: CameraConfig) -> np.ndarray:
