@@ -48,10 +48,6 @@ class ModelFileError(InputFileError):
     """A model file cannot be used."""
 
 
-class WeightsError(InputFileError):
-    """A weights file cannot be used."""
-
-
 class SceneError(HiergraspError):
     """A scene, object or scenario description is wrong; the message names the field."""
 
@@ -62,6 +58,10 @@ class LearningError(HiergraspError):
 
 class BackboneError(HiergraspError):
     """A backbone or its weights cannot be used; the message says what to do."""
+
+
+class WeightsError(InputFileError, BackboneError):
+    """A weights file cannot be used (damaged, not numbers only, NaN, wrong shapes)."""
 
 
 class UsageError(HiergraspError):

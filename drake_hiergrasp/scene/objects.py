@@ -37,7 +37,7 @@ from pydrake.math import RigidTransform
 from pydrake.multibody.plant import CoulombFriction, MultibodyPlant
 from pydrake.multibody.tree import SpatialInertia, UnitInertia
 
-from drake_hiergrasp.errors import SceneError
+from drake_hiergrasp.errors import SceneError, check_name
 from drake_hiergrasp.paths import MODELS_DIR
 from drake_hiergrasp.scene import textures
 
@@ -105,6 +105,9 @@ def validate_object(spec: ObjectSpec, where: str = "object") -> None:
     w = f"{where} '{spec.name}'" if spec.name else where
     if not spec.name:
         raise SceneError(f"{where}: 'name' is required")
+    check_name(spec.name, f"{where}: name", SceneError)  # it names cache files
+    if not isinstance(spec.texture.seed, int) or not 0 <= spec.texture.seed < 2**63:
+        raise SceneError(f"{w}: texture seed {spec.texture.seed} must be a non-negative integer")
     if spec.shape not in SHAPES:
         raise SceneError(f"{w}: shape '{spec.shape}' is unknown; use one of {SHAPES}")
     n = SIZE_LENGTHS[spec.shape]
@@ -112,14 +115,14 @@ def validate_object(spec: ObjectSpec, where: str = "object") -> None:
         raise SceneError(f"{w}: a {spec.shape} needs size with {n} numbers, got {spec.size}")
     if min(spec.size) <= 0.005 or max(spec.size) > 0.6:
         raise SceneError(f"{w}: size {spec.size} m is out of range (0.005 m .. 0.6 m)")
-    if not 0.001 <= spec.mass <= 20:
+    if not np.isfinite(spec.mass) or not 0.001 <= spec.mass <= 20:
         raise SceneError(f"{w}: mass {spec.mass} kg is out of range (0.001 .. 20 kg)")
     if not 0.05 <= spec.friction <= 2.0:
         raise SceneError(f"{w}: friction {spec.friction} is out of range (0.05 .. 2)")
     if spec.grasp_type not in ("cuboid", "cylinder", "distractor"):
         raise SceneError(f"{w}: category '{spec.category}' must be cuboid, cylinder or distractor")
     for c in spec.texture.colors:
-        if len(c) != 3 or min(c) < 0 or max(c) > 1:
+        if len(c) != 3 or not all(np.isfinite(c)) or min(c) < 0 or max(c) > 1:
             raise SceneError(f"{w}: texture colour {c} must be 3 numbers in [0, 1]")
 
 

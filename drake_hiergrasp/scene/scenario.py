@@ -10,11 +10,13 @@ import copy
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
 from pydrake.common.yaml import yaml_load_typed
 from pydrake.geometry import LightParameter, Rgba
 from pydrake.multibody.plant import MultibodyPlantConfig
 from pydrake.systems.sensors import CameraConfig
 
+from drake_hiergrasp.errors import check_name
 from drake_hiergrasp.paths import MODELS_DIR
 from drake_hiergrasp.robot.r2 import R2Config
 from drake_hiergrasp.scene.objects import SceneError, _first_line
@@ -151,9 +153,101 @@ def load_scenario(
             scenario = yaml_load_typed(filename=str(path), defaults=scenario)
         except Exception as e:
             raise SceneError(f"scenario {path}: {_first_line(e)}") from None
+        validate_scenario(scenario, f"scenario {path}")
     if text:
         try:
             scenario = yaml_load_typed(data=text, defaults=scenario)
         except Exception as e:
             raise SceneError(f"scenario text: {_first_line(e)}") from None
+        validate_scenario(scenario, "scenario text (--set)")
     return scenario
+
+
+CONTACT_MODELS = ("point", "hydroelastic", "hydroelastic_with_fallback")
+DISCRETE_APPROXIMATIONS = ("", "tamsi", "sap", "similar", "lagged")
+LIGHT_TYPES = ("point", "spot", "directional")
+LIGHT_FRAMES = ("world", "camera")
+
+
+def _finite(v, n: int | None, where: str, lo: float = -np.inf, hi: float = np.inf):
+    """``v`` (a number, or a list of ``n`` numbers) finite and within [lo, hi]."""
+    values = [v] if n is None else v
+    if n is not None and (not isinstance(v, list | tuple) or len(v) != n):
+        raise SceneError(f"{where} must be {n} numbers, got {v!r}")
+    for x in values:
+        if isinstance(x, bool) or not isinstance(x, int | float) or not np.isfinite(x):
+            raise SceneError(f"{where} must be finite numbers, got {v!r}")
+        if not lo <= x <= hi:
+            raise SceneError(f"{where} is {v!r}, out of range [{lo:g}, {hi:g}]")
+
+
+def validate_scenario(s: Scenario, where: str = "scenario") -> None:
+    """Raises ``SceneError`` naming the field for values Drake (or the scene) would reject
+    later with a less helpful message."""
+    if not isinstance(s.object_set, str) or not s.object_set:
+        raise SceneError(f"{where}: 'object_set' must name an object set")
+    if Path(s.object_set).suffix not in (".yaml", ".yml"):
+        check_name(s.object_set, f"{where}: object_set", SceneError)
+    for i, o in enumerate(s.objects):
+        w = f"{where}: objects[{i}]"
+        check_name(o.name, f"{w}.name", SceneError)
+        if o.instance_name:
+            check_name(o.instance_name, f"{w}.instance_name", SceneError)
+        _finite(o.xy, 2, f"{w}.xy", -10, 10)
+        _finite(o.yaw_deg, None, f"{w}.yaw_deg", -3600, 3600)
+        if o.upright not in UPRIGHT_AXES:
+            raise SceneError(f"{w}.upright is {o.upright!r}; use one of {UPRIGHT_AXES}")
+    t = s.table
+    _finite(t.center_xy, 2, f"{where}: table.center_xy", -10, 10)
+    _finite(t.size, 3, f"{where}: table.size", 0.001, 10)
+    _finite(t.height_below_camera, None, f"{where}: table.height_below_camera", 0.05, 5)
+    _finite(t.friction, None, f"{where}: table.friction", 0.05, 2)
+    _finite(t.color, 3, f"{where}: table.color", 0, 1)
+    _finite(t.working_area, 4, f"{where}: table.working_area", -10, 10)
+    wa = t.working_area
+    if not (wa[0] < wa[1] and wa[2] < wa[3]):
+        raise SceneError(f"{where}: table.working_area {wa} must be [x_min, x_max, y_min, y_max]")
+    for i, light in enumerate(s.lights):
+        w = f"{where}: lights[{i}]"
+        if light.type not in LIGHT_TYPES:
+            raise SceneError(f"{w}.type is {light.type!r}; use one of {LIGHT_TYPES}")
+        if light.frame not in LIGHT_FRAMES:
+            raise SceneError(f"{w}.frame is {light.frame!r}; use one of {LIGHT_FRAMES}")
+        _finite(light.intensity, None, f"{w}.intensity", 0, 1e3)
+        _finite(list(light.color.rgba), 4, f"{w}.color", 0, 1)
+        _finite(list(light.direction), 3, f"{w}.direction")
+        _finite(list(light.position), 3, f"{w}.position")
+        _finite(list(light.attenuation_values), 3, f"{w}.attenuation_values", 0)
+        _finite(light.cone_angle, None, f"{w}.cone_angle", 0, 90)
+        if light.type != "point" and np.linalg.norm(light.direction) < 1e-9:
+            raise SceneError(f"{w}.direction must not be zero")
+    pc = s.plant_config
+    if pc.contact_model not in CONTACT_MODELS:
+        raise SceneError(
+            f"{where}: plant_config.contact_model is {pc.contact_model!r}; use one of "
+            f"{CONTACT_MODELS}"
+        )
+    if pc.discrete_contact_approximation not in DISCRETE_APPROXIMATIONS:
+        raise SceneError(
+            f"{where}: plant_config.discrete_contact_approximation is "
+            f"{pc.discrete_contact_approximation!r}; use one of {DISCRETE_APPROXIMATIONS}"
+        )
+    _finite(pc.time_step, None, f"{where}: plant_config.time_step", 1e-5, 0.1)
+    _finite(pc.penetration_allowance, None, f"{where}: plant_config.penetration_allowance", 0)
+    _finite(pc.stiction_tolerance, None, f"{where}: plant_config.stiction_tolerance", 0)
+    c = s.camera
+    w = f"{where}: camera"
+    _finite(c.width, None, f"{w}.width", 1, 8192)
+    _finite(c.height, None, f"{w}.height", 1, 8192)
+    try:
+        fx, fy = c.focal_x(), c.focal_y()
+    except Exception as e:  # Drake validates the focal spec here
+        raise SceneError(f"{w}.focal: {_first_line(e)}") from None
+    _finite([fx, fy], 2, f"{w}.focal (pixels)", 1e-6)
+    _finite([c.clipping_near, c.clipping_far], 2, f"{w}.clipping", 1e-6)
+    _finite([c.z_near, c.z_far], 2, f"{w}.z_near, z_far", 1e-6)
+    if not (c.clipping_near < c.clipping_far and c.z_near < c.z_far):
+        raise SceneError(f"{w}: clipping_near < clipping_far and z_near < z_far are required")
+    _finite(list(s.r2.neck_deg), 3, f"{where}: r2.neck_deg", -360, 360)
+    _finite(list(s.r2.arm_initial), len(s.r2.arm_initial), f"{where}: r2.arm_initial", -10, 10)
+    _finite(list(s.r2.hand_initial), len(s.r2.hand_initial), f"{where}: r2.hand_initial", -10, 10)

@@ -17,6 +17,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from drake_hiergrasp.errors import SceneError, check_name
 from drake_hiergrasp.paths import cache_dir
 
 CELL = 256  # pixels per atlas cell
@@ -117,6 +118,15 @@ def _key(*parts) -> str:
     return hashlib.sha256(repr(parts).encode()).hexdigest()[:16]
 
 
+def _cache_file(folder: Path, name: str, suffix: str) -> Path:
+    """``folder/<name><suffix>``, refusing a name that would leave the cache folder."""
+    check_name(name, "object name (it names the texture cache's files)", SceneError)
+    path = folder / f"{name}{suffix}"
+    if path.resolve().parent != folder.resolve():
+        raise SceneError(f"object name {name!r} would write outside the texture cache")
+    return path
+
+
 def textured_box_obj(
     name: str,
     seed: int,
@@ -130,7 +140,7 @@ def textured_box_obj(
     back, +-y the sides, +z the lid.
     """
     folder = cache_dir("objects", _key("box", name, seed, tuple(size), colors, text, 3))
-    obj = folder / f"{name}.obj"
+    obj = _cache_file(folder, name, ".obj")
     if obj.exists():
         return obj
     rng = _rng(name, seed)
@@ -141,7 +151,7 @@ def textured_box_obj(
         atlas[row * CELL : (row + 1) * CELL, col * CELL : (col + 1) * CELL] = _label_face(
             rng, palette, text or name, CELL, CELL, kinds[face]
         )
-    png = folder / f"{name}.png"
+    png = _cache_file(folder, name, ".png")
     _save_png(atlas, png)
 
     hx, hy, hz = (s / 2 for s in size)
@@ -182,7 +192,7 @@ def textured_cylinder_obj(
 ) -> Path:
     """A cylinder (axis +z, centred) as an OBJ: a label wrapped round the side, plain caps."""
     folder = cache_dir("objects", _key("cyl", name, seed, radius, height, colors, text, 3))
-    obj = folder / f"{name}.obj"
+    obj = _cache_file(folder, name, ".obj")
     if obj.exists():
         return obj
     rng = _rng(name, seed)
@@ -200,7 +210,7 @@ def textured_cylinder_obj(
     cap = _label_face(rng, palette, "", CELL, CELL, "top")
     cap_col = np.concatenate([cap, np.zeros_like(cap)], axis=0)  # 2 CELL tall
     atlas = np.concatenate([side, cap_col], axis=1)  # (2 CELL) x (5 CELL)
-    png = folder / f"{name}.png"
+    png = _cache_file(folder, name, ".png")
     _save_png(atlas, png)
     w_total = circumference_px + CELL
     u_side = circumference_px / w_total
