@@ -28,7 +28,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from drake_hiergrasp.errors import BackboneError
+from drake_hiergrasp.errors import BackboneError, WeightsError
 
 
 @dataclass(frozen=True)
@@ -69,11 +69,18 @@ def load_numpy_pickle(path: Path) -> dict:
     """A pickle of numpy arrays, refusing anything that is not one."""
     try:
         data = Path(path).read_bytes()
+    except OSError as e:
+        raise WeightsError(f"cannot read weights {path}: {e.strerror or e}") from None
+    try:
         return _NumpyOnlyUnpickler(io.BytesIO(data)).load()
     except BackboneError:
         raise
-    except (OSError, pickle.UnpicklingError, EOFError, ValueError) as e:
-        raise BackboneError(f"cannot read weights {path}: {e}") from None
+    except Exception as e:  # damaged pickles fail in many ways; none runs code (find_class)
+        text = str(e).strip().splitlines()[0] if str(e).strip() else ""
+        raise WeightsError(
+            f"cannot read weights {path}: it is damaged or not a pickle of numpy arrays "
+            f"({type(e).__name__}{': ' + text if text else ''})"
+        ) from None
 
 
 def packaged_file(package: str, relative: str, requirement: str, what: str) -> Path:
@@ -262,15 +269,28 @@ class SqueezeNet11(Backbone):
             raise BackboneError(f"{path} does not hold SqueezeNet v1.1 weights")
 
         def put(conv: nn.Conv2d, key: str):
-            kernel, bias = w[key]
-            kernel = torch.from_numpy(np.ascontiguousarray(kernel)).permute(3, 2, 0, 1)
+            pair = w.get(key)
+            if not isinstance(pair, list | tuple) or len(pair) != 2:
+                raise WeightsError(f"weights {path}: '{key}' must be a (kernel, bias) pair")
+            kernel, bias = (np.asarray(a) for a in pair)
+            for name, a in (("kernel", kernel), ("bias", bias)):
+                if a.dtype.kind != "f" or not np.isfinite(a).all():
+                    raise WeightsError(
+                        f"weights {path}: the {name} of '{key}' must be finite floats "
+                        f"(dtype {a.dtype}); the file is damaged, get it again"
+                    )
+            if kernel.ndim != 4 or bias.shape != conv.bias.shape:
+                raise WeightsError(
+                    f"weights {path}: '{key}' has kernel {kernel.shape}, bias {bias.shape}"
+                )
+            kernel = torch.from_numpy(np.ascontiguousarray(kernel, np.float32)).permute(3, 2, 0, 1)
             if kernel.shape != conv.weight.shape:
-                raise BackboneError(
+                raise WeightsError(
                     f"{path}: {key} has shape {tuple(kernel.shape)}, "
                     f"expected {tuple(conv.weight.shape)}"
                 )
             conv.weight.data.copy_(kernel)
-            conv.bias.data.copy_(torch.from_numpy(np.asarray(bias)))
+            conv.bias.data.copy_(torch.from_numpy(np.asarray(bias, np.float32)))
 
         put(self.stages[0][0], "conv1")
         for name in self.stage_names[1:]:

@@ -30,6 +30,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from drake_hiergrasp.errors import WeightsError
 from drake_hiergrasp.perception.backbones import (
     Backbone,
     BackboneError,
@@ -131,6 +132,8 @@ def _tensor(
         raise BackboneError(f"{what} weights {path}: '{key}' is {t.dtype}, expected {dtype}")
     if dtype is None and not t.is_floating_point():
         raise BackboneError(f"{what} weights {path}: '{key}' is {t.dtype}, not floating point")
+    if t.is_floating_point() and not bool(torch.isfinite(t).all()):
+        raise WeightsError(f"{what} weights {path}: '{key}' holds NaN or infinite values")
     return t
 
 
