@@ -1,7 +1,8 @@
 """The ``hiergrasp`` command.
 
-Every failure a user can act on prints one line (what is wrong, what to do) and exits
-non-zero; ``--debug`` shows the traceback instead.
+Every failure a user can act on prints one line (what is wrong, what to do) and exits 2;
+exit 1 is kept for a grasp trial that ran and failed, 130 for Ctrl-C; ``--debug`` shows
+the traceback instead.
 """
 
 from __future__ import annotations
@@ -14,7 +15,7 @@ from pathlib import Path
 import click
 import numpy as np
 
-from drake_hiergrasp.errors import FrameError, HiergraspError
+from drake_hiergrasp.errors import FrameError, HiergraspError, UsageError
 
 USER_ERRORS = (
     HiergraspError,
@@ -22,11 +23,31 @@ USER_ERRORS = (
     FileExistsError,
     NotADirectoryError,
     IsADirectoryError,
+    PermissionError,
     ValueError,
 )
 """Errors printed as one line with exit status 2 (a usage or input problem; 1 is kept for
 a grasp that was tried and failed). ``HiergraspError`` is the project's own type (see
 ``drake_hiergrasp.errors``); the others are what the standard library raises for paths."""
+
+
+class Finite(click.ParamType):
+    """A float option that must be finite (click's FLOAT accepts 'nan' and 'inf')."""
+
+    name = "number"
+
+    def __init__(self, lo: float | None = None, lo_open: bool = False, hi: float | None = None):
+        self.lo, self.lo_open, self.hi = lo, lo_open, hi
+
+    def convert(self, value, param, ctx):
+        v = click.FLOAT.convert(value, param, ctx)
+        if not np.isfinite(v):
+            self.fail(f"{value!r} is not a finite number", param, ctx)
+        if self.lo is not None and (v < self.lo or (self.lo_open and v == self.lo)):
+            self.fail(f"{v:g} must be {'>' if self.lo_open else '>='} {self.lo:g}", param, ctx)
+        if self.hi is not None and v > self.hi:
+            self.fail(f"{v:g} must be <= {self.hi:g}", param, ctx)
+        return v
 
 
 DEFAULT_DATASET = Path("data") / "r2_grasps.h5"
@@ -63,6 +84,8 @@ dataset_option = click.option(
 def _fresh_dir(out: Path | None, stem: str, force: bool) -> Path:
     """``out`` (refusing to reuse a non-empty one without --force), or a new timestamped
     folder under ``results/``, so nothing a user saved is overwritten."""
+    if out is not None and out.exists() and not out.is_dir():
+        raise UsageError(f"--out {out} is a file; give a folder (new or empty) for the output")
     if out is None:
         stamp = datetime.datetime.now().strftime("%Y%m%d-%H%M%S")
         out = Path("results") / f"{stem}-{stamp}"
@@ -260,9 +283,22 @@ def train(
 
     if out.exists() and not force:
         raise FileExistsError(f"model file {out} exists; pass --force to replace it")
+    if out.exists() and out.is_dir():
+        raise UsageError(f"--out {out} is a folder; give the model file to write (.npz)")
     torch.set_num_threads(2)
     net = make_backbone(backbone, weights=weights)
+    if locate_at != "image" and locate_at not in net.stage_names:
+        raise UsageError(
+            f"--locate-at {locate_at!r} is not a layer of {backbone}; use 'image' or one of "
+            f"{', '.join(net.stage_names)}"
+        )
     with GraspDataset.open(dataset_path) as ds:
+        if exclude is not None and exclude not in ds.objects(split="single"):
+            names = ", ".join(ds.objects(split="single", grasp_type=grasp_type))
+            raise UsageError(
+                f"--exclude {exclude!r}: no such object among {dataset_path}'s single-object "
+                f"records (its {grasp_type}s: {names})"
+            )
         idx = ds.select(grasp_type=grasp_type, split="single", exclude_object=exclude)
         records = [ds[i] for i in idx]
     learner = FeatureLearner(net, FeatureConfig(locate_at=locate_at))
@@ -315,12 +351,12 @@ def evaluate(what: str, dataset_path: Path, locate_at: str, out: Path) -> None:
 @click.option(
     "--xy",
     nargs=2,
-    type=float,
+    type=Finite(),
     default=(0.58, 0.20),
     show_default=True,
     help="Object position on the table, world x y (m).",
 )
-@click.option("--yaw", type=float, default=0.0, show_default=True, help="Object yaw (deg).")
+@click.option("--yaw", type=Finite(), default=0.0, show_default=True, help="Object yaw (deg).")
 @click.option(
     "--method",
     type=click.Choice(["hier-feat", "point-cloud"]),
@@ -362,6 +398,7 @@ def trial(ctx, model_path, object_name, object_set, xy, yaw, method, out, force,
             f"{model_path} was trained on {model.object_type}s and '{object_name}' is a "
             f"{specs[object_name].grasp_type}; use a {specs[object_name].grasp_type} model"
         )
+    _check_on_table(xy)
     out = _fresh_dir(out, "trial", force)
     cfg = TrialConfig(
         object_name=object_name,
@@ -380,6 +417,23 @@ def trial(ctx, model_path, object_name, object_set, xy, yaw, method, out, force,
     )
     if not res.success:
         ctx.exit(1)
+
+
+def _check_on_table(xy) -> None:
+    """``UsageError`` when ``xy`` (world, m) is off the default scenario's table top: such a
+    trial could only drop the object, it would not test a grasp."""
+    from drake_hiergrasp.scene.scenario import load_scenario
+
+    table = load_scenario("default").table
+    lo = np.array(table.center_xy) - np.array(table.size[:2]) / 2
+    hi = np.array(table.center_xy) + np.array(table.size[:2]) / 2
+    if not ((lo <= np.asarray(xy)).all() and (np.asarray(xy) <= hi).all()):
+        raise UsageError(
+            f"--xy {xy[0]:g} {xy[1]:g} is off the table (x {lo[0]:.2f} .. {hi[0]:.2f}, "
+            f"y {lo[1]:.2f} .. {hi[1]:.2f} m); R2 reaches objects in "
+            f"x {table.working_area[0]:g} .. {table.working_area[1]:g}, "
+            f"y {table.working_area[2]:g} .. {table.working_area[3]:g}"
+        )
 
 
 def _points_json(prediction, X_WC) -> dict:
@@ -416,7 +470,7 @@ def _points_json(prediction, X_WC) -> dict:
 )
 @click.option(
     "--depth-scale",
-    type=float,
+    type=Finite(0, lo_open=True),
     default=None,
     help="Depth units per metre (1000: millimetres, 5000: TUM RGB-D).",
 )
@@ -426,10 +480,10 @@ def _points_json(prediction, X_WC) -> dict:
     default=None,
     help="JSON with fx, fy, cx, cy (or K); or give --fx --fy --cx --cy.",
 )
-@click.option("--fx", type=float, default=None)
-@click.option("--fy", type=float, default=None)
-@click.option("--cx", type=float, default=None)
-@click.option("--cy", type=float, default=None)
+@click.option("--fx", type=Finite(0, lo_open=True), default=None)
+@click.option("--fy", type=Finite(0, lo_open=True), default=None)
+@click.option("--cx", type=Finite(), default=None)
+@click.option("--cy", type=Finite(), default=None)
 @click.option(
     "--pose",
     type=click.Path(path_type=Path),
@@ -439,7 +493,7 @@ def _points_json(prediction, X_WC) -> dict:
 )
 @click.option(
     "--min-plane-fraction",
-    type=float,
+    type=Finite(0, lo_open=True, hi=1),
     default=None,
     help="Fraction of the depth points the table plane must hold (default: the model's, "
     "0.2); lower it for wide views where the table is small.",
@@ -532,9 +586,13 @@ def main(argv: list[str] | None = None) -> int:
     debug = "--debug" in (argv if argv is not None else sys.argv[1:])
     try:
         rc = cli.main(args=argv, prog_name="hiergrasp", standalone_mode=False)
-    except click.exceptions.Abort:
+    except (click.exceptions.Abort, KeyboardInterrupt):
         click.echo("aborted", err=True)
-        return 1
+        return 130
+    except click.exceptions.UsageError as e:  # bad option values: one line too
+        cmd = e.ctx.command_path if e.ctx is not None else "hiergrasp"
+        click.echo(f"error: {e.format_message()} (see '{cmd} --help')", err=True)
+        return e.exit_code
     except click.ClickException as e:
         e.show()
         return e.exit_code

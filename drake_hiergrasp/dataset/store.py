@@ -59,6 +59,10 @@ SCHEMA_VERSION = 2
 USERBLOCK = 512
 SEAL_MAGIC = b"DRAKE_HIERGRASP_DATASET_SEAL\n"
 HDF5_SIGNATURE = b"\x89HDF\r\n\x1a\n"
+EDITED = (
+    "the file is corrupt, or was edited without re-sealing it with "
+    "drake_hiergrasp.dataset.store.seal_dataset"
+)
 REBUILD = "rebuild it with 'hiergrasp dataset build --force'"
 
 IMAGE_FIELDS = {"color": np.uint8, "depth": np.float32, "label": np.int16}
@@ -190,14 +194,12 @@ def verify_seal(path: Path) -> None:
     if size > length:
         raise DatasetError(
             f"cannot read dataset {path}: it has {size - length} bytes more than it was "
-            f"written with; it is corrupt, {REBUILD}"
+            f"written with ({EDITED}); {REBUILD}"
         )
     actual, _ = _sha256_after_userblock(path)
     if actual != digest:
         raise DatasetError(
-            f"cannot read dataset {path}: its checksum does not match (the file is corrupt, "
-            f"or was edited without re-sealing: drake_hiergrasp.dataset.store.seal_dataset); "
-            f"{REBUILD}"
+            f"cannot read dataset {path}: its checksum does not match ({EDITED}); {REBUILD}"
         )
 
 
@@ -218,6 +220,8 @@ class DatasetWriter:
         overwrite: bool = False,
     ):
         self.path = Path(path)
+        if self.path.is_dir():
+            raise DatasetError(f"{self.path} is a folder; give the dataset file to write (.h5)")
         if self.path.exists() and not overwrite:
             raise FileExistsError(
                 f"dataset {self.path} already exists; choose another "
@@ -559,7 +563,7 @@ def _scalar_attr(f: h5py.File, name: str):
     v = f.attrs.get(name)
     if isinstance(v, np.ndarray) and v.shape == ():
         v = v[()]
-    return v
+    return v.item() if isinstance(v, np.generic) else v
 
 
 def _check_structure(path: Path, f: h5py.File) -> None:

@@ -40,6 +40,8 @@ def save_model(model: GraspModel, path: str | Path, overwrite: bool = False) -> 
     path = Path(path)
     if path.suffix != ".npz":
         path = path.with_suffix(".npz")
+    if path.is_dir():
+        raise ModelFileError(f"{path} is a folder; give the model file to write (.npz)")
     if path.exists() and not overwrite:
         raise FileExistsError(
             f"model file {path} exists; choose another name or pass --force to replace it"

@@ -200,6 +200,14 @@ def validate_scenario(s: Scenario, where: str = "scenario") -> None:
     t = s.table
     _finite(t.center_xy, 2, f"{where}: table.center_xy", -10, 10)
     _finite(t.size, 3, f"{where}: table.size", 0.001, 10)
+    lo = np.array(t.center_xy) - np.array(t.size[:2]) / 2
+    hi = np.array(t.center_xy) + np.array(t.size[:2]) / 2
+    for i, o in enumerate(s.objects):
+        if not ((lo <= np.array(o.xy)).all() and (np.array(o.xy) <= hi).all()):
+            raise SceneError(
+                f"{where}: objects[{i}].xy {list(o.xy)} is off the table (x {lo[0]:.2f} .. "
+                f"{hi[0]:.2f}, y {lo[1]:.2f} .. {hi[1]:.2f} m)"
+            )
     _finite(t.height_below_camera, None, f"{where}: table.height_below_camera", 0.05, 5)
     _finite(t.friction, None, f"{where}: table.friction", 0.05, 2)
     _finite(t.color, 3, f"{where}: table.color", 0, 1)
