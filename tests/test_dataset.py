@@ -201,7 +201,7 @@ def test_reader_rejects_truncated_other_version_and_incomplete(tiny_dataset, tmp
     shutil.copy(path, other)
     with h5py.File(other, "a") as f:
         f.attrs["schema_version"] = 9
-    with pytest.raises(DatasetError, match="checksum does not match"):
+    with pytest.raises(DatasetError, match="without re-sealing"):
         GraspDataset.open(other)  # edited without re-sealing
     seal_dataset(other)
     with pytest.raises(DatasetError, match="schema version 9"):
