@@ -13,7 +13,8 @@ from pathlib import Path
 import numpy as np
 from pydrake.common.yaml import yaml_load_typed
 from pydrake.geometry import LightParameter, Rgba
-from pydrake.multibody.plant import MultibodyPlantConfig
+from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlantConfig
+from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.sensors import CameraConfig
 
 from drake_hiergrasp.errors import check_name
@@ -256,6 +257,15 @@ def validate_scenario(s: Scenario, where: str = "scenario") -> None:
     _finite([c.z_near, c.z_far], 2, f"{w}.z_near, z_far", 1e-6)
     if not (c.clipping_near < c.clipping_far and c.z_near < c.z_far):
         raise SceneError(f"{w}: clipping_near < clipping_far and z_near < z_far are required")
+    # What else Drake checks, asked now rather than when the scene is built.
+    try:
+        c.MakeCameras()
+    except Exception as e:
+        raise SceneError(f"{w}: {_first_line(e)}") from None
+    try:
+        AddMultibodyPlant(pc, DiagramBuilder())
+    except Exception as e:
+        raise SceneError(f"{where}: plant_config: {_first_line(e)}") from None
     _finite(list(s.r2.neck_deg), 3, f"{where}: r2.neck_deg", -360, 360)
     _finite(list(s.r2.arm_initial), len(s.r2.arm_initial), f"{where}: r2.arm_initial", -10, 10)
     _finite(list(s.r2.hand_initial), len(s.r2.hand_initial), f"{where}: r2.hand_initial", -10, 10)
