@@ -21,6 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from drake_hiergrasp.errors import LearningError
 from drake_hiergrasp.features import windowed
 from drake_hiergrasp.perception.backbones import Backbone
 from drake_hiergrasp.perception.masked_cnn import Perception, PerceptionConfig, perceive
@@ -62,6 +63,11 @@ class Tracer:
         name of an early stage whose units' receptive-field centres carry the gradient
         weights (a cheaper back-propagation; see ``benchmarks/bench_features.py``)."""
         self.net = backbone
+        if locate_at != "image" and locate_at not in backbone.stage_names:
+            raise LearningError(
+                f"locate_at {locate_at!r} is not a layer of {backbone.name}; use 'image' or "
+                f"one of {', '.join(backbone.stage_names)}"
+            )
         self.locate_stage = -1 if locate_at == "image" else backbone.stage_names.index(locate_at)
         self.p = perception
         self.i3, self.i4, self.i5 = backbone.role_indices
