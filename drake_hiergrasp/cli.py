@@ -202,6 +202,22 @@ def dataset_build(small: bool, out: Path | None, seed: int, force: bool) -> None
     )
 
 
+@dataset.command("upgrade")
+@click.argument("path", type=click.Path(path_type=Path))
+@click.option(
+    "--out",
+    type=click.Path(path_type=Path),
+    default=None,
+    help="Write the upgraded dataset here (default: replace PATH).",
+)
+def dataset_upgrade(path: Path, out: Path | None) -> None:
+    """Seal a dataset written before schema 2 (copy it into a checksummed file), reading
+    the old file in a child process with a timeout."""
+    from drake_hiergrasp.dataset.store import upgrade_dataset
+
+    click.echo(f"upgraded {path} to schema 2 (sealed): {upgrade_dataset(path, out)}")
+
+
 @dataset.command("inspect")
 @click.argument("path", type=click.Path(path_type=Path), default=DEFAULT_DATASET)
 @click.option(

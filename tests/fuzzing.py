@@ -60,7 +60,16 @@ JSON_VALUES = [
 
 
 def mutate_bytes(data: bytes, rng: random.Random, start: int = 0) -> bytes:
-    """One byte-level damage of ``data`` (from offset ``start`` on, when it is longer)."""
+    """One byte-level damage of ``data`` (from offset ``start`` on, when it is longer),
+    drawn again (up to 20 times) while it leaves the bytes as they were (zeroing zeros)."""
+    for _ in range(20):
+        out = _mutate_bytes_once(data, rng, start)
+        if out != data:
+            break
+    return out
+
+
+def _mutate_bytes_once(data: bytes, rng: random.Random, start: int) -> bytes:
     b = bytearray(data)
     n = len(b)
     lo = start if n > start + 1 else 0

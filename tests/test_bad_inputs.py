@@ -544,3 +544,26 @@ def test_predict_with_nan_focal_length(frame_files, model_file, capsys):
     args += ["--depth", str(f["depth"]), "--fx", "nan", "--fy", "1", "--cx", "1", "--cy", "1"]
     assert main(args) == 2
     assert "finite" in _one_line(capsys)
+
+
+def _as_schema_1(sealed: Path, old: Path) -> Path:
+    """The file an older drake_hiergrasp wrote: no user block, schema version 1."""
+    with h5py.File(sealed, "r") as f, h5py.File(old, "w") as g:
+        for name in f:
+            f.copy(f[name], g, name=name)
+        for k, v in f.attrs.items():
+            g.attrs[k] = v
+        g.attrs["schema_version"] = 1
+    return old
+
+
+def test_upgrade_seals_a_schema_1_dataset(dataset, tmp_path, capsys):
+    old = _as_schema_1(dataset, tmp_path / "old.h5")
+    _refused(old, "unsealed", "hiergrasp dataset upgrade")
+    assert main(["dataset", "upgrade", str(old)]) == 0
+    assert "schema 2" in capsys.readouterr().out
+    with GraspDataset.open(old) as a, GraspDataset.open(dataset) as b:
+        assert len(a) == len(b)
+        np.testing.assert_array_equal(a[1].frame.depth, b[1].frame.depth)
+    assert main(["dataset", "upgrade", str(old)]) == 2  # sealed now: nothing to upgrade
+    assert "nothing to upgrade" in _one_line(capsys)

@@ -166,7 +166,8 @@ def verify_seal(path: Path) -> None:
     if head.startswith(HDF5_SIGNATURE):
         raise DatasetError(
             f"{path} is an unsealed dataset (schema version 1, written by an older "
-            f"drake_hiergrasp, no checksum to verify it against); {REBUILD}"
+            f"drake_hiergrasp, no checksum to verify it against); upgrade it with "
+            f"'hiergrasp dataset upgrade {path}' or {REBUILD}"
         )
     if not head.startswith(SEAL_MAGIC):
         why = "it is empty" if not head else "it does not start with a dataset seal"
@@ -201,6 +202,72 @@ def verify_seal(path: Path) -> None:
         raise DatasetError(
             f"cannot read dataset {path}: its checksum does not match ({EDITED}); {REBUILD}"
         )
+
+
+def upgrade_dataset(src: str | Path, dst: str | Path | None = None, timeout_s: float = 900) -> Path:
+    """Copies an unsealed schema-1 dataset into a sealed schema-2 file (``dst``, default:
+    replace ``src``) and checks it as ``GraspDataset.open`` does.
+
+    An unverified HDF5 file can make h5py spin for minutes, out of reach of Ctrl-C, so the
+    old file is read in a child process that is killed after ``timeout_s``."""
+    import multiprocessing as mp
+
+    src = Path(src)
+    dst = Path(dst) if dst is not None else src
+    if not src.is_file():
+        raise DatasetError(f"no dataset at {src}")
+    if dst != src and dst.exists():
+        raise FileExistsError(f"{dst} exists; choose another --out")
+    with open(src, "rb") as fh:
+        if not fh.read(len(HDF5_SIGNATURE)) == HDF5_SIGNATURE:
+            raise DatasetError(f"{src} is not an unsealed (schema 1) dataset; nothing to upgrade")
+    partial = dst.with_name(dst.name + ".partial")
+    lock = _lock_or_refuse(dst)
+    try:
+        parent, child = mp.get_context("fork").Pipe(duplex=False)
+        proc = mp.get_context("fork").Process(target=_copy_v1, args=(child, src, partial))
+        proc.start()
+        child.close()
+        if not parent.poll(timeout_s):
+            proc.kill()
+            proc.join()
+            raise DatasetError(
+                f"reading {src} did not finish in {timeout_s:.0f} s: it is probably corrupt; "
+                f"{REBUILD}"
+            )
+        error = parent.recv()
+        proc.join()
+        if error:
+            raise DatasetError(f"cannot upgrade {src}: {error}; {REBUILD}")
+        seal_dataset(partial)
+        GraspDataset.open(partial).close()
+        os.replace(partial, dst)
+    except BaseException:
+        partial.unlink(missing_ok=True)
+        raise
+    finally:
+        _release(lock)
+    return dst
+
+
+def _copy_v1(conn, src: Path, partial: Path) -> None:
+    """(In a child process) copies every field and attribute of a schema-1 file."""
+    try:
+        with h5py.File(src, "r") as f, h5py.File(partial, "w", userblock_size=USERBLOCK) as g:
+            if _decode(_scalar_attr(f, "format")) != FORMAT:
+                raise DatasetError("it is not an R2 grasp dataset")
+            if _scalar_attr(f, "schema_version") != 1:
+                raise DatasetError(f"schema version {_scalar_attr(f, 'schema_version')!r}, not 1")
+            for name in f:
+                f.copy(f[name], g, name=name)
+            for k, v in f.attrs.items():
+                g.attrs[k] = v
+            g.attrs["schema_version"] = SCHEMA_VERSION
+        conn.send("")
+    except BaseException as e:
+        conn.send(f"{type(e).__name__}: {_first_line(e)}")
+    finally:
+        conn.close()
 
 
 class DatasetWriter:
