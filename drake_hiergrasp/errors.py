@@ -18,6 +18,7 @@ The shared checks:
 
 from __future__ import annotations
 
+import math
 import re
 
 import numpy as np
@@ -96,15 +97,26 @@ def check_rigid(X, where: str, error: type[HiergraspError] = InputFileError) -> 
     if np.abs(X[3] - [0, 0, 0, 1]).max() > RIGID_TOL:
         raise error(f"{where}: the pose's bottom row is {X[3].tolist()}, not [0, 0, 0, 1]")
     R = X[:3, :3]
-    ortho = float(np.abs(R.T @ R - np.eye(3)).max())
-    det = float(np.linalg.det(R))
-    if ortho > RIGID_TOL or abs(det - 1) > RIGID_TOL:
+    with np.errstate(all="ignore"):  # huge entries: inf, reported as not rigid
+        ortho = float(np.abs(R.T @ R - np.eye(3)).max())
+        det = float(np.linalg.det(R))
+    if not (ortho <= RIGID_TOL and abs(det - 1) <= RIGID_TOL):  # NaN from overflow fails
         raise error(
             f"{where}: the pose is not rigid (max |R^T R - I| = {ortho:.2g}, det R = "
             f"{det:.6g}; tolerance {RIGID_TOL:g}); give a rotation and a translation, "
             "no scale or shear"
         )
     return X
+
+
+def is_finite_number(v) -> bool:
+    """True for an int or float (not a bool) that is finite as a float (huge ints are not)."""
+    if isinstance(v, bool) or not isinstance(v, int | float | np.integer | np.floating):
+        return False
+    try:
+        return math.isfinite(float(v))
+    except OverflowError:
+        return False
 
 
 def check_finite(a, where: str, error: type[HiergraspError] = InputFileError) -> np.ndarray:

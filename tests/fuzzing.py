@@ -111,14 +111,19 @@ def _similar(value, rng: random.Random):
     if isinstance(value, bool):
         return not value
     if isinstance(value, int | float):
-        return rng.choice([-value, value * 1000, value + 1, 0, math.nan, -1e-3, int(value)])
+        whole = int(value) if math.isfinite(value) else 0
+        return rng.choice([-value, value * 1000, value + 1, 0, math.nan, -1e-3, whole])
     if isinstance(value, list):
         if value and rng.random() < 0.5:
             return value[:-1]
         return [*value, rng.choice(value) if value else 0]
     if isinstance(value, str):
         return rng.choice(["", "foo", "sun", value + "x", value.upper(), "a/b", "../../x"])
-    return rng.choice(JSON_VALUES)
+    return _json_value(rng)
+
+
+def _json_value(rng: random.Random):
+    return copy.deepcopy(rng.choice(JSON_VALUES))  # never share the constants' lists
 
 
 def mutate_tree(tree, rng: random.Random):
@@ -129,7 +134,7 @@ def mutate_tree(tree, rng: random.Random):
         paths = list(_paths(tree))
         path = rng.choice(paths[1:] if len(paths) > 1 else paths)
         if not path:
-            tree = rng.choice(JSON_VALUES)
+            tree = _json_value(rng)
             continue
         parent = tree
         for k in path[:-1]:
@@ -137,15 +142,15 @@ def mutate_tree(tree, rng: random.Random):
         key = path[-1]
         op = rng.random()
         if op < 0.35:
-            parent[key] = rng.choice(JSON_VALUES)
+            parent[key] = _json_value(rng)
         elif op < 0.8:
             parent[key] = _similar(parent[key], rng)
         elif op < 0.9 and isinstance(parent, dict):
             del parent[key]
         elif isinstance(parent, dict):
-            parent[rng.choice(["extra", "fx", "K", "type", "name"])] = rng.choice(JSON_VALUES)
+            parent[rng.choice(["extra", "fx", "K", "type", "name"])] = _json_value(rng)
         else:
-            parent.append(rng.choice(JSON_VALUES))
+            parent.append(_json_value(rng))
     return tree
 
 
@@ -167,7 +172,9 @@ def _oracle_rigid(X, what: str) -> str | None:
     R = X[:3, :3]
     if np.abs(X[3] - [0, 0, 0, 1]).max() > TOL:
         return f"{what}: bottom row {X[3]}"
-    if np.abs(R.T @ R - np.eye(3)).max() > TOL or abs(np.linalg.det(R) - 1) > TOL:
+    with np.errstate(all="ignore"):
+        ortho, det = np.abs(R.T @ R - np.eye(3)).max(), np.linalg.det(R)
+    if not (ortho <= TOL and abs(det - 1) <= TOL):
         return f"{what}: not rigid"
     return None
 

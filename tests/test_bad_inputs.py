@@ -567,3 +567,24 @@ def test_upgrade_seals_a_schema_1_dataset(dataset, tmp_path, capsys):
         np.testing.assert_array_equal(a[1].frame.depth, b[1].frame.depth)
     assert main(["dataset", "upgrade", str(old)]) == 2  # sealed now: nothing to upgrade
     assert "nothing to upgrade" in _one_line(capsys)
+
+
+def test_overflowing_values_are_refused_not_accepted(tmp_path):
+    from drake_hiergrasp.errors import check_rigid
+
+    X = np.eye(4)
+    X[0, :3] = [1e200, -1e200, 1e200]  # R^T R overflows to inf - inf = NaN
+    with pytest.raises(InputFileError, match="not rigid"):
+        check_rigid(X, "pose")
+    path = tmp_path / "intr.json"
+    path.write_text('{"fx": 30, "fy": 30, "cx": 1000000000000000000000000000000000, "cy": 2}')
+    with pytest.raises(FrameError, match="principal point|'cx'"):
+        load_frame(*_tiny_frame(tmp_path), intrinsics_path=path)
+    path.write_text('{"fx": 1e999, "fy": 30, "cx": 3, "cy": 2}')  # json reads inf
+    with pytest.raises(FrameError, match="'fx'"):
+        read_intrinsics(path)
+
+
+def _tiny_frame(tmp_path):
+    f = samples.write_frame_files(tmp_path / "tiny")
+    return f["color"], f["depth"]

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from drake_hiergrasp import __version__
-from drake_hiergrasp.errors import RIGID_TOL, ModelFileError
+from drake_hiergrasp.errors import RIGID_TOL, ModelFileError, check_rigid, is_finite_number
 from drake_hiergrasp.features.learning import (
     EFFECTORS,
     METHODS,
@@ -251,7 +251,7 @@ class _Checker:
                 ok = isinstance(v, int | float) and not isinstance(v, bool)
                 if not ok or (want is int and not isinstance(v, int)):
                     self.fail(f, f"must be a number ({want.__name__}), got {v!r}")
-                if not np.isfinite(v) or v < 0:
+                if not is_finite_number(v) or v < 0:
                     self.fail(f, f"must be finite and not negative, got {v!r}")
                 if k in POSITIVE and v <= 0:
                     self.fail(f, f"must be positive, got {v!r}")
@@ -361,10 +361,11 @@ def _model_from(path: Path, meta: dict, arrays: dict, backbone: str | None) -> G
     posture = None
     if "posture/R_GH" in arrays:
         R_GH = c.array(arrays, "posture/R_GH", (3, 3))
-        if (
-            np.abs(R_GH.T @ R_GH - np.eye(3)).max() > RIGID_TOL
-            or abs(np.linalg.det(R_GH) - 1) > RIGID_TOL
-        ):
+        X = np.eye(4)
+        X[:3, :3] = R_GH
+        try:
+            check_rigid(X, "", ModelFileError)
+        except ModelFileError:
             c.fail("posture/R_GH", f"is not a rotation matrix (tolerance {RIGID_TOL:g})")
         q_hand = c.array(arrays, "posture/q_hand", (len(HAND_JOINTS),))
         if np.abs(q_hand).max(initial=0) > 2 * np.pi:

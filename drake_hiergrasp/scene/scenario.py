@@ -17,7 +17,7 @@ from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlantConfig
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.sensors import CameraConfig
 
-from drake_hiergrasp.errors import check_name
+from drake_hiergrasp.errors import check_name, is_finite_number
 from drake_hiergrasp.paths import MODELS_DIR
 from drake_hiergrasp.robot.r2 import R2Config
 from drake_hiergrasp.scene.objects import SceneError, _first_line
@@ -176,7 +176,7 @@ def _finite(v, n: int | None, where: str, lo: float = -np.inf, hi: float = np.in
     if n is not None and (not isinstance(v, list | tuple) or len(v) != n):
         raise SceneError(f"{where} must be {n} numbers, got {v!r}")
     for x in values:
-        if isinstance(x, bool) or not isinstance(x, int | float) or not np.isfinite(x):
+        if not is_finite_number(x):
             raise SceneError(f"{where} must be finite numbers, got {v!r}")
         if not lo <= x <= hi:
             raise SceneError(f"{where} is {v!r}, out of range [{lo:g}, {hi:g}]")

@@ -27,7 +27,7 @@ import cv2
 import numpy as np
 from pydrake.math import RigidTransform, RotationMatrix
 
-from drake_hiergrasp.errors import FrameError, check_intrinsics, check_rigid
+from drake_hiergrasp.errors import FrameError, check_intrinsics, check_rigid, is_finite_number
 from drake_hiergrasp.sensing.rgbd import RgbdFrame
 
 PLAUSIBLE_DEPTH_M = (0.1, 10.0)
@@ -86,7 +86,7 @@ def read_color(path: str | Path) -> np.ndarray:
 def read_depth(path: str | Path, depth_scale: float | None = None) -> np.ndarray:
     """Depth in metres (float32, NaN = no return)."""
     path = _existing(path, "depth")
-    if depth_scale is not None and not (np.isfinite(depth_scale) and depth_scale > 0):
+    if depth_scale is not None and not (is_finite_number(depth_scale) and depth_scale > 0):
         raise FrameError(f"depth scale {depth_scale} must be a positive number (units per metre)")
     if path.suffix == ".npy":
         d = _load_npy(path, "depth")
@@ -147,7 +147,7 @@ def _json(path: Path, what: str):
 
 
 def _number(v, where: str) -> float:
-    if isinstance(v, bool) or not isinstance(v, int | float) or not np.isfinite(v):
+    if not is_finite_number(v):
         raise FrameError(f"{where} must be a finite number, got {v!r}")
     return float(v)
 
