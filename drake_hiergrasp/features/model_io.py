@@ -56,6 +56,7 @@ def save_model(model: GraspModel, path: str | Path, overwrite: bool = False) -> 
         "roles": list(model.roles),
         "config": dataclasses.asdict(model.config),
         "conv5": model.conv5,
+        "conv5_reference": model.conv5_reference,
         "tree": model.tree,
         "training_records": model.training_records,
         "perception": dataclasses.asdict(model.perception),
@@ -260,7 +261,13 @@ class _Checker:
             elif want is str:
                 self.str_(v, f, CHOICES.get(k))
             elif want in (list, tuple):
+                default = list(getattr(defaults, k))
                 self.list_(v, f)
+                if len(v) != len(default) or not all(is_finite_number(x) for x in v):
+                    self.fail(f, f"must be {len(default)} finite numbers, got {v!r}")
+                v = want(v)
+            elif getattr(defaults, k) is None and v is not None:
+                self.fail(f, f"is a run-time option a model does not store, got {v!r}")
             kwargs[k] = v
         return cls(**kwargs)
 
@@ -407,4 +414,19 @@ def _model_from(path: Path, meta: dict, arrays: dict, backbone: str | None) -> G
         training_records=list(records),
         perception=perception,
         posture=posture,
+        conv5_reference=_reference(meta.get("conv5_reference"), len(conv5), path),
     )
+
+
+def _reference(values, n: int, path: Path) -> list[float] | None:
+    """The optional ``conv5_reference``: n positive finite numbers, or None."""
+    if values is None:
+        return None
+    ok = isinstance(values, list) and len(values) == n
+    ok = ok and all(is_finite_number(v) and v > 0 for v in values)
+    if not ok:
+        raise ModelFileError(
+            f"{path}: field 'conv5_reference' must be {n} positive numbers (one per conv-5 "
+            "filter); retrain the model"
+        )
+    return [float(v) for v in values]
