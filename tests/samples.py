@@ -135,6 +135,7 @@ def model():
         effectors=effectors,
         training_records=["rec0", "rec1", "rec2"],
         posture=HandPosture(np.eye(3), np.zeros(len(HAND_JOINTS)), np.array([0.0, 0.02, 0.0])),
+        conv5_reference=[1.5, 2.0],
     )
 
 
