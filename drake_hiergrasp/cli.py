@@ -194,6 +194,8 @@ def dataset_build(small: bool, out: Path | None, seed: int, force: bool) -> None
 
     config = small_config(seed) if small else DatasetConfig(seed=seed)
     out = out or (DEFAULT_SMALL_DATASET if small else DEFAULT_DATASET)
+    if out.is_dir():
+        raise UsageError(f"--out {out} is a folder; give the dataset file to write (.h5)")
     summary = generate(config, out, overwrite=force)
     click.echo(
         f"wrote {summary['records']} records to {summary['path']} in "

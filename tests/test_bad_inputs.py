@@ -588,3 +588,19 @@ def test_overflowing_values_are_refused_not_accepted(tmp_path):
 def _tiny_frame(tmp_path):
     f = samples.write_frame_files(tmp_path / "tiny")
     return f["color"], f["depth"]
+
+
+def test_ctrl_c_is_one_line_and_exit_130(dataset, tmp_path, capsys, monkeypatch):
+    import drake_hiergrasp.dataset.inspect as inspect_module
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(inspect_module, "inspect", interrupted)
+    assert main(["dataset", "inspect", str(dataset), "--out", str(tmp_path / "o")]) == 130
+    assert "aborted" in capsys.readouterr().err
+
+
+def test_dataset_build_into_a_folder(tmp_path, capsys):
+    assert main(["dataset", "build", "--small", "--out", str(tmp_path)]) == 2
+    assert "is a folder" in _one_line(capsys)
