@@ -4,6 +4,12 @@
 numbers and text only. The metadata names the format version, the backbone and its layer
 roles, the method, the object type and every parameter; loading a model with another
 backbone, another format version or a damaged file fails with a ``ModelFileError``.
+
+Loading checks, before numpy parses anything, that the file is a zip archive of the
+expected members whose CRC-32s match (a damaged deflate stream, an unknown zip version or
+a corrupt ``.npy`` header is a ``ModelFileError``, not a traceback), then every metadata
+field's type and range (filter indices against ``STAGE_CHANNELS``) and every array's
+dtype, shape and values (offsets finite or NaN = not located, within ``MAX_OFFSET_M``).
 """
 
 from __future__ import annotations
