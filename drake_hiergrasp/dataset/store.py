@@ -210,8 +210,6 @@ def upgrade_dataset(src: str | Path, dst: str | Path | None = None, timeout_s: f
 
     An unverified HDF5 file can make h5py spin for minutes, out of reach of Ctrl-C, so the
     old file is read in a child process that is killed after ``timeout_s``."""
-    import multiprocessing as mp
-
     src = Path(src)
     dst = Path(dst) if dst is not None else src
     if not src.is_file():
@@ -224,19 +222,12 @@ def upgrade_dataset(src: str | Path, dst: str | Path | None = None, timeout_s: f
     partial = dst.with_name(dst.name + ".partial")
     lock = _lock_or_refuse(dst)
     try:
-        parent, child = mp.get_context("fork").Pipe(duplex=False)
-        proc = mp.get_context("fork").Process(target=_copy_v1, args=(child, src, partial))
-        proc.start()
-        child.close()
-        if not parent.poll(timeout_s):
-            proc.kill()
-            proc.join()
+        error = _in_child(_copy_v1, (src, partial), timeout_s)
+        if error is None:
             raise DatasetError(
                 f"reading {src} did not finish in {timeout_s:.0f} s: it is probably corrupt; "
                 f"{REBUILD}"
             )
-        error = parent.recv()
-        proc.join()
         if error:
             raise DatasetError(f"cannot upgrade {src}: {error}; {REBUILD}")
         seal_dataset(partial)
@@ -250,24 +241,20 @@ def upgrade_dataset(src: str | Path, dst: str | Path | None = None, timeout_s: f
     return dst
 
 
-def _copy_v1(conn, src: Path, partial: Path) -> None:
-    """(In a child process) copies every field and attribute of a schema-1 file."""
-    try:
-        with h5py.File(src, "r") as f, h5py.File(partial, "w", userblock_size=USERBLOCK) as g:
-            if _decode(_scalar_attr(f, "format")) != FORMAT:
-                raise DatasetError("it is not an R2 grasp dataset")
-            if _scalar_attr(f, "schema_version") != 1:
-                raise DatasetError(f"schema version {_scalar_attr(f, 'schema_version')!r}, not 1")
-            for name in f:
-                f.copy(f[name], g, name=name)
-            for k, v in f.attrs.items():
-                g.attrs[k] = v
-            g.attrs["schema_version"] = SCHEMA_VERSION
-        conn.send("")
-    except BaseException as e:
-        conn.send(f"{type(e).__name__}: {_first_line(e)}")
-    finally:
-        conn.close()
+def _copy_v1(src: Path, partial: Path) -> str:
+    """(In a child process) copies every field and attribute of a schema-1 file; returns
+    an error message, "" when done."""
+    with h5py.File(src, "r") as f, h5py.File(partial, "w", userblock_size=USERBLOCK) as g:
+        if _decode(_scalar_attr(f, "format")) != FORMAT:
+            return "it is not an R2 grasp dataset"
+        if _scalar_attr(f, "schema_version") != 1:
+            return f"schema version {_scalar_attr(f, 'schema_version')!r}, not 1"
+        for name in f:
+            f.copy(f[name], g, name=name)
+        for k, v in f.attrs.items():
+            g.attrs[k] = v
+        g.attrs["schema_version"] = SCHEMA_VERSION
+    return ""
 
 
 class DatasetWriter:
@@ -440,15 +427,37 @@ class GraspDataset:
             for name in ("object_name", "object_type", "split", "record_id")
         }
 
+    OPEN_TIMEOUT_S = 30.0
+    """How long the guarded first reading of a file's metadata may take (see ``open``)."""
+
     @classmethod
-    def open(cls, path: str | Path) -> GraspDataset:
-        """Opens and checks a dataset file (see the module docstring)."""
+    def open(cls, path: str | Path, guard: bool = True) -> GraspDataset:
+        """Opens and checks a dataset file (see the module docstring).
+
+        The seal is verified first. Then, with ``guard`` (and where processes can fork),
+        the HDF5 metadata and small arrays are read and checked once in a child process
+        that is killed after ``OPEN_TIMEOUT_S``: h5py can spin for minutes, out of reach of
+        Ctrl-C, on a file damaged before it was sealed; the parent only opens a file the
+        child read to the end."""
         path = Path(path)
         if path.is_dir():
             raise DatasetError(f"{path} is a folder, not a dataset file; give the .h5 file")
         if not path.is_file():
             raise DatasetError(f"no dataset at {path}; build one with 'hiergrasp dataset build'")
         verify_seal(path)
+        if guard and "fork" in _mp().get_all_start_methods():
+            error = _in_child(_check_in_child, (path,), cls.OPEN_TIMEOUT_S)
+            if error is None:
+                raise DatasetError(
+                    f"reading the metadata of {path} did not finish in "
+                    f"{cls.OPEN_TIMEOUT_S:.0f} s: the file is corrupt; {REBUILD}"
+                )
+            if error:
+                raise DatasetError(error)
+        return cls._open(path)
+
+    @classmethod
+    def _open(cls, path: Path) -> GraspDataset:
         try:
             f = h5py.File(path, "r")
         except OSError as e:
@@ -585,6 +594,52 @@ class GraspDataset:
                 f"cannot read record {i} of {self.path}: {_first_line(e)}; the file is "
                 f"probably corrupt, {REBUILD}"
             ) from None
+
+
+def _mp():
+    import multiprocessing
+
+    return multiprocessing
+
+
+def _in_child(fn, args: tuple, timeout_s: float) -> str | None:
+    """Runs ``fn(*args)`` (which returns an error message, "" for none) in a forked child;
+    its message, or None when it did not answer within ``timeout_s`` (it is killed)."""
+    ctx = _mp().get_context("fork")
+    parent, child = ctx.Pipe(duplex=False)
+    proc = ctx.Process(target=_child_main, args=(child, fn, args), daemon=True)
+    proc.start()
+    child.close()
+    try:
+        if not parent.poll(timeout_s):
+            return None
+        try:
+            return parent.recv()
+        except EOFError:
+            return f"the process reading it died (exit code {proc.exitcode})"
+    finally:
+        if proc.is_alive():
+            proc.kill()
+        proc.join()
+        parent.close()
+
+
+def _child_main(conn, fn, args) -> None:
+    try:
+        conn.send(fn(*args))
+    except BaseException as e:
+        conn.send(f"{type(e).__name__}: {_first_line(e)}")
+    finally:
+        conn.close()
+        os._exit(0)  # no atexit handlers or finalizers of the parent's state
+
+
+def _check_in_child(path: Path) -> str:
+    try:
+        GraspDataset._open(path).close()
+    except DatasetError as e:
+        return str(e)
+    return ""
 
 
 def _first_line(e: BaseException) -> str:
