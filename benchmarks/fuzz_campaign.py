@@ -51,6 +51,7 @@ def run(key: str, mode: str, cases: int, base: Path, seed0: int, timeout: float)
     files = loader.seed(seed_dir)
     ctx = mp.get_context("fork")
     counts: Counter = Counter()
+    guarded = 0  # rejected by a loader's own timeout guard (GraspDataset.open)
     examples: dict[str, list] = {}
     t0 = time.perf_counter()
     for i in range(cases):
@@ -74,6 +75,8 @@ def run(key: str, mode: str, cases: int, base: Path, seed0: int, timeout: float)
             outcome, detail = "crash", f"exit code {p.exitcode} after answering"
         parent.close()
         counts[outcome] += 1
+        if outcome == "rejected" and "did not finish" in detail:
+            guarded += 1
         if outcome not in ("accepted-valid", "rejected"):
             examples.setdefault(outcome, []).append({"seed": seed, "detail": detail})
         for f in work.iterdir():
@@ -85,6 +88,7 @@ def run(key: str, mode: str, cases: int, base: Path, seed0: int, timeout: float)
         "cases": cases,
         "counts": {o: counts.get(o, 0) for o in OUTCOMES},
         "seconds": time.perf_counter() - t0,
+        "guard_timeouts": guarded,
         "examples": {k: v[:10] for k, v in examples.items()},
     }
 
@@ -149,6 +153,13 @@ def main() -> None:
         + f" | {sum(r['seconds'] for r in rows):.0f} |",
         "",
     ]
+    for r in rows:
+        if r["guard_timeouts"]:
+            lines.append(
+                f"{r['loader']} ({r['mode']}): {r['guard_timeouts']} of the rejected cases "
+                "are files on which h5py spun; `GraspDataset.open`'s guard (the metadata read "
+                "in a child process, killed after 30 s) refused them."
+            )
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "fuzz_campaign.md").write_text("\n".join(lines))
     (args.out / "fuzz_campaign.json").write_text(json.dumps(rows, indent=1) + "\n")

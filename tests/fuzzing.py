@@ -331,13 +331,20 @@ class DatasetResealedBytes(DatasetLoader):
     """Byte damage *before* the seal was written (outside the threat model the seal
     addresses: it measures how h5py itself copes with corrupt files)."""
 
-    name = "dataset (HDF5), bytes damaged then re-sealed"
-    max_seconds = 20.0
+    name = "dataset (HDF5), metadata bytes damaged then re-sealed"
+    max_seconds = 90.0  # the open guard gives up after 30 s
+
+    def seed(self, folder):
+        return {"dataset": samples.write_dataset(folder / "ds.h5", n=18)}
 
     def mutate_bytes(self, path, rng):
+        """Damage in the first 64 KB after the user block: the superblock, the root group,
+        the object headers and chunk indexes (where h5py can spin)."""
         from drake_hiergrasp.dataset.store import USERBLOCK, seal_dataset
 
-        path.write_bytes(mutate_bytes(path.read_bytes(), rng, start=USERBLOCK))
+        data = path.read_bytes()
+        cut = USERBLOCK + 65536
+        path.write_bytes(mutate_bytes(data[:cut], rng, start=USERBLOCK) + data[cut:])
         if path.stat().st_size >= USERBLOCK:
             seal_dataset(path)
 

@@ -604,3 +604,20 @@ def test_ctrl_c_is_one_line_and_exit_130(dataset, tmp_path, capsys, monkeypatch)
 def test_dataset_build_into_a_folder(tmp_path, capsys):
     assert main(["dataset", "build", "--small", "--out", str(tmp_path)]) == 2
     assert "is a folder" in _one_line(capsys)
+
+
+def test_a_spinning_read_is_cut_off_by_the_open_guard(dataset, monkeypatch):
+    import time
+
+    from drake_hiergrasp.dataset import store
+
+    def spin(path):  # what h5py does on some damaged files
+        time.sleep(60)
+        return ""
+
+    monkeypatch.setattr(store, "_check_in_child", spin)
+    monkeypatch.setattr(store.GraspDataset, "OPEN_TIMEOUT_S", 1.0)
+    t0 = time.perf_counter()
+    with pytest.raises(DatasetError, match="did not finish in 1 s"):
+        GraspDataset.open(dataset)
+    assert time.perf_counter() - t0 < 10
