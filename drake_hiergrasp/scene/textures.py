@@ -20,6 +20,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from drake_hiergrasp.errors import SceneError, check_name
 from drake_hiergrasp.paths import cache_dir
 
 CELL = 256  # pixels per atlas cell
@@ -137,6 +138,15 @@ def _key(*parts) -> str:
     return hashlib.sha256(repr(parts).encode()).hexdigest()[:16]
 
 
+def _cache_file(folder: Path, name: str, suffix: str) -> Path:
+    """``folder/<name><suffix>``, refusing a name that would leave the cache folder."""
+    check_name(name, "object name (it names the texture cache's files)", SceneError)
+    path = folder / f"{name}{suffix}"
+    if path.resolve().parent != folder.resolve():
+        raise SceneError(f"object name {name!r} would write outside the texture cache")
+    return path
+
+
 def textured_box_obj(
     name: str,
     seed: int,
@@ -153,7 +163,7 @@ def textured_box_obj(
     make_face = _face_maker(style)
     key = _key("box", name, seed, tuple(size), colors, text, 3, *_style_key(style))
     folder = cache_dir("objects", key)
-    obj = folder / f"{name}.obj"
+    obj = _cache_file(folder, name, ".obj")
     if obj.exists():
         return obj
     rng = _rng(name, seed)
@@ -164,7 +174,7 @@ def textured_box_obj(
         atlas[row * CELL : (row + 1) * CELL, col * CELL : (col + 1) * CELL] = make_face(
             rng, palette, text or name, CELL, CELL, kinds[face]
         )
-    png = folder / f"{name}.png"
+    png = _cache_file(folder, name, ".png")
     _save_png(atlas, png)
 
     hx, hy, hz = (s / 2 for s in size)
@@ -209,7 +219,7 @@ def textured_cylinder_obj(
     make_face = _face_maker(style)
     key = _key("cyl", name, seed, radius, height, colors, text, 3, *_style_key(style))
     folder = cache_dir("objects", key)
-    obj = folder / f"{name}.obj"
+    obj = _cache_file(folder, name, ".obj")
     if obj.exists():
         return obj
     rng = _rng(name, seed)
@@ -227,7 +237,7 @@ def textured_cylinder_obj(
     cap = make_face(rng, palette, "", CELL, CELL, "top")
     cap_col = np.concatenate([cap, np.zeros_like(cap)], axis=0)  # 2 CELL tall
     atlas = np.concatenate([side, cap_col], axis=1)  # (2 CELL) x (5 CELL)
-    png = folder / f"{name}.png"
+    png = _cache_file(folder, name, ".png")
     _save_png(atlas, png)
     w_total = circumference_px + CELL
     u_side = circumference_px / w_total
