@@ -401,11 +401,14 @@ def _model_from(path: Path, meta: dict, arrays: dict, backbone: str | None) -> G
         "perception.segmentation",
     )
     crop = c.dataclass_(CropConfig, c.get(pc, "crop", "perception.crop"), "perception.crop")
-    unknown = sorted(set(pc) - {"segmentation", "crop"})
+    unknown = sorted(set(pc) - {"segmentation", "crop", "working_width"})
     if unknown:
         c.fail(f"perception.{unknown[0]}", "is not a known field")
+    width = PerceptionConfig.working_width
+    if "working_width" in pc:  # older models lack it
+        width = c.int_(pc["working_width"], "perception.working_width", 64, 8192)
     try:
-        perception = PerceptionConfig(segmentation=seg, crop=crop)
+        perception = PerceptionConfig(segmentation=seg, crop=crop, working_width=width)
     except (TypeError, ValueError) as e:
         c.fail("perception", f"is not usable ({_first_line(e)})")
     return GraspModel(
