@@ -72,7 +72,7 @@ def main() -> None:
         "--with-real-demos",
         action="store_true",
         help="also learn from the posed deepim_demo targets as real demonstrations "
-        "('hiergrasp demos import'); deepim_demo is then left out of the evaluation",
+        "('hiergrasp demos import'), leaving out each deepim_demo frame's own",
     )
     args = p.parse_args()
     import torch
@@ -87,37 +87,59 @@ def main() -> None:
     t0 = time.perf_counter()
     marked = json.loads(MARKED.read_text())["frames"] if MARKED.is_file() else {}
     targets = real_targets(args.data, marked)
+    rendered = {}
+    if args.models_dir is None or args.with_real_demos:
+        with GraspDataset.open(args.dataset) as ds:
+            for t in GRASP_TYPES:
+                rendered[t] = [ds[i] for i in ds.select(grasp_type=t, split="single")]
+
+    def learn(extra=()):
+        models = {}
+        for t in GRASP_TYPES:
+            records = rendered[t] + [r for r in extra if r.object_type == t]
+            print(f"learning the {t} model from {len(records)} records ...", flush=True)
+            learner = FeatureLearner(net, FeatureConfig(locate_at=args.locate_at))
+            models[t] = learner.learn(records)
+        return models
+
+    pictures = None if args.no_pictures else args.out / args.stem
     real = []
     if args.with_real_demos:
+        # Leave one frame out: the posed targets of the other deepim_demo frames join the
+        # renders for each deepim_demo frame; all of them for the other sources.
         import tempfile
 
         from drake_hiergrasp.dataset.demos import import_demos
         from drake_hiergrasp.real_frames import write_pose_demos
 
         tmp = Path(tempfile.mkdtemp(prefix="real_demos_"))
-        folders = write_pose_demos(
-            [t for t in targets if t.source == "deepim_demo"], args.data, tmp
-        )
+        posed = [t for t in targets if t.source == "deepim_demo" and t.X_CO is not None]
+        folders = write_pose_demos(posed, args.data, tmp)
         path, skipped = import_demos(folders, tmp / "real_demos.h5")
         print(f"{len(folders) - len(skipped)} real demonstrations ({len(skipped)} unreachable)")
+        frame_of = {t.name: t.frame for t in posed}
         with GraspDataset.open(path) as ds:
             real = [ds[i] for i in range(len(ds))]
-        targets = [t for t in targets if t.source != "deepim_demo"]
-    models = {}
-    for t in GRASP_TYPES:
+        rows = []
+        for f in sorted(set(frame_of.values())):
+            models = learn([r for r in real if frame_of[r.object_name] != f])
+            fold = [t for t in targets if t.source == "deepim_demo" and t.frame == f]
+            rows += run_benchmark(fold, models, net, args.data, pictures)
+        models = learn(real)
+        others = [t for t in targets if t.source != "deepim_demo"]
+        rows += run_benchmark(others, models, net, args.data, pictures)
+        learn_s = eval_s = time.perf_counter() - t0
+    else:
         if args.models_dir is not None:
-            models[t] = load_model(args.models_dir / f"{t}.npz", backbone=net.name)
-            continue
-        with GraspDataset.open(args.dataset) as ds:
-            records = [ds[i] for i in ds.select(grasp_type=t, split="single")]
-        records += [r for r in real if r.object_type == t]
-        print(f"learning the {t} model from {len(records)} records ...", flush=True)
-        models[t] = FeatureLearner(net, FeatureConfig(locate_at=args.locate_at)).learn(records)
-    learn_s = time.perf_counter() - t0
-    t1 = time.perf_counter()
-    pictures = None if args.no_pictures else args.out / args.stem
-    rows = run_benchmark(targets, models, net, args.data, pictures)
-    eval_s = time.perf_counter() - t1
+            models = {
+                t: load_model(args.models_dir / f"{t}.npz", backbone=net.name) for t in GRASP_TYPES
+            }
+        else:
+            models = learn()
+        learn_s = time.perf_counter() - t0
+        t1 = time.perf_counter()
+        rows = run_benchmark(targets, models, net, args.data, pictures)
+        eval_s = time.perf_counter() - t1
     result = {"commit": _commit()} | summarize(rows)
     result |= {"real_demonstrations": len(real), "learning_s": learn_s, "evaluation_s": eval_s}
     by_type = {t: [r for r in rows if r["object_type"] == t] for t in GRASP_TYPES}
