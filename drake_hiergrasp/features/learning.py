@@ -64,8 +64,9 @@ class FeatureConfig:
     """Added inside the logs (see the module docstring)."""
     min_located_fraction: float = 0.5
     """A feature must be located in this fraction of the demonstrations to be kept."""
-    min_votes: int = 3
-    """Fewer located features than this at test time: no grasp (say so, do not guess)."""
+    min_votes: int = 2
+    """Fewer located features than this at test time: no grasp (say so, do not guess).
+    Chosen on the real-frame benchmark's development sources (see the README)."""
     min_records: int = 3
     locate_at: str = "image"
     """Where a feature's single path ends: 'image' (the paper) or an early layer's name
