@@ -24,6 +24,7 @@ A demonstration is a folder::
 
 from __future__ import annotations
 
+import hashlib
 import json
 from dataclasses import dataclass
 from pathlib import Path
@@ -194,7 +195,9 @@ def _solve(demo: RealDemo, index: int, xy, turn_deg: float, rule, seed: int):
     R_WC = RotationMatrix.MakeZRotation(np.radians(turn_deg)).matrix() @ R_CT.T
     base = load_scenario("default")
     if demo.X_CO is not None:
-        spec = ObjectSpec(name=f"demo_{index:03d}", shape=demo.shape, size=demo.size)
+        # Object sets are cached by their objects' names: name the object by its geometry.
+        digest = hashlib.sha256(repr((demo.shape, demo.size)).encode()).hexdigest()[:12]
+        spec = ObjectSpec(name=f"demo_{digest}", shape=demo.shape, size=demo.size)
         upright, yaw = _resting(R_WC @ demo.X_CO[:3, :3], demo.shape)
         placed = PlacedObject(name=spec.name, xy=list(xy), yaw_deg=yaw, upright=upright)
         scenario = dataclasses.replace(base, object_set="", objects=[placed])
