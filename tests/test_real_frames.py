@@ -151,3 +151,31 @@ def test_predict_with_a_target_and_two_models(root, small_models, tmp_path, caps
     assert rc == 2 and "expected 2 comma-separated numbers" in text
     rc, text = _predict(base + ["--at", "5,5", "--out", str(tmp_path / "bad2")], capsys)
     assert rc == 2 and "no object at pixel" in text
+
+
+def test_working_frame_keeps_the_geometry():
+    """A 1280-pixel frame is perceived at 640: K follows, so 3D points project where they
+    did, and targets follow the frame."""
+    from pydrake.math import RigidTransform
+
+    from drake_hiergrasp.perception.masked_cnn import working_frame
+    from drake_hiergrasp.sensing.rgbd import RgbdFrame
+
+    K = np.array([[912.7, 0, 649.0], [0, 912.7, 363.3], [0, 0, 1]])
+    color = np.zeros((720, 1280, 3), np.uint8)
+    depth = np.full((720, 1280), 0.8, np.float32)
+    small, s = working_frame(RgbdFrame(color, depth, K, RigidTransform()), 640)
+    assert small.color.shape == (360, 640, 3) and s == 0.5
+    p = np.array([0.1, -0.05, 0.8])
+
+    def project(K, p):
+        return np.array([K[0, 0] * p[0] / p[2] + K[0, 2], K[1, 1] * p[1] / p[2] + K[1, 2]])
+
+    # Pixel centres: u' + 0.5 = (u + 0.5) / 2.
+    assert np.allclose(project(small.K, p) + 0.5, (project(K, p) + 0.5) / 2)
+    assert Target(roi=(100, 50, 300, 250)).scaled(s, (360, 640)).roi == (50, 25, 150, 125)
+    m = np.zeros((720, 1280), bool)
+    m[100:200, 400:600] = True
+    assert Target(mask=m).scaled(s, (360, 640)).mask.sum() == 50 * 100
+    same, s1 = working_frame(small, 640)
+    assert same is small and s1 == 1.0
