@@ -66,7 +66,7 @@ from drake_hiergrasp.systems import (
     MaskedCnnPerceiver,
     PointCloudGraspGenerator,
 )
-from drake_hiergrasp.visualization import add_meshcat, draw_targets
+from drake_hiergrasp.visualization import add_meshcat, draw_targets, save_recording
 
 TRIAL_METHODS = ("hier-feat", "point-cloud")
 """The methods of the paper's Table III ('oracle' also exists, for diagnosis)."""
@@ -312,11 +312,7 @@ def simulate_trial(
         "index_tip": targets.p_WI.tolist(),
     }
     if g.meshcat is not None and config.html:
-        g.meshcat.StopRecording()
-        g.meshcat.PublishRecording()
-        Path(config.html).parent.mkdir(parents=True, exist_ok=True)
-        Path(config.html).write_text(g.meshcat.StaticHtml())
-        log.html = str(config.html)
+        log.html = str(save_recording(g.meshcat, Path(config.html)))
     log.wall_time = time.perf_counter() - t_start
     return log
 

@@ -64,15 +64,41 @@ def add_meshcat(
 ) -> MeshcatVisualizer:
     """Adds a MeshcatVisualizer of the scene (illustration geometry by default)."""
     meshcat = meshcat or shared_meshcat()
+    frame_robot_and_table(meshcat, scene)
     params = MeshcatVisualizerParams(role=role, prefix="scene")
     return MeshcatVisualizer.AddToBuilder(builder, scene.scene_graph, meshcat, params)
+
+
+def robot_and_table_view(table_center_xy, table_top_z: float) -> tuple[np.ndarray, np.ndarray]:
+    """Camera position and target (world frame) of a view from the front left of R2 (its
+    left arm's side) that shows the robot, at the origin, and the table in front of it."""
+    cx, cy = (float(v) for v in table_center_xy)
+    target = np.array([0.5 * cx, 0.5 * cy, table_top_z - 0.1])
+    camera = target + np.array([1.25, 1.2, 0.6])
+    return camera, target
+
+
+def frame_robot_and_table(meshcat: Meshcat, scene) -> None:
+    """Points meshcat's camera at R2 and its table (``robot_and_table_view``), so that a
+    browser, live or opening a saved recording, starts on them rather than far away."""
+    camera, target = robot_and_table_view(scene.scenario.table.center_xy, scene.table_top_z)
+    meshcat.SetCameraPose(camera, target)
 
 
 def save_meshcat_html(meshcat: Meshcat, path: Path) -> Path:
     """The meshcat scene (and any published recording) as one standalone HTML file."""
     path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(meshcat.StaticHtml())
     return path
+
+
+def save_recording(meshcat: Meshcat, path: Path) -> Path:
+    """Stops meshcat's recording, publishes it as an animation and saves the page
+    (``save_meshcat_html``): it opens on the camera that ``add_meshcat`` set."""
+    meshcat.StopRecording()
+    meshcat.PublishRecording()
+    return save_meshcat_html(meshcat, path)
 
 
 EFFECTOR_COLORS = {

@@ -4,9 +4,10 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-# System libraries: open3d needs libusb and libgomp; Drake's VTK renderer uses EGL/GL.
+# System libraries: open3d needs libusb and libgomp; Drake's VTK renderer uses EGL/GL;
+# chromium (headless) lets the tests open a meshcat recording in a real browser.
 missing=()
-for pkg in libusb-1.0-0 libgomp1 libegl1 libgl1 libglib2.0-0; do
+for pkg in libusb-1.0-0 libgomp1 libegl1 libgl1 libglib2.0-0 chromium; do
   dpkg -s "$pkg" >/dev/null 2>&1 || missing+=("$pkg")
 done
 if [ ${#missing[@]} -gt 0 ]; then
