@@ -52,6 +52,7 @@ class Finite(click.ParamType):
 
 DEFAULT_DATASET = Path("data") / "r2_grasps.h5"
 DEFAULT_SMALL_DATASET = Path("data") / "r2_grasps_small.h5"
+DEFAULT_DEMO_DATASET = Path("data") / "r2_grasps_demo.h5"
 
 
 def out_option(stem: str):
@@ -154,16 +155,25 @@ def render(
 @cli.command()
 @out_option("demo")
 @force_option
+@click.option(
+    "--dataset",
+    "dataset_path",
+    type=click.Path(path_type=Path),
+    default=DEFAULT_DEMO_DATASET,
+    show_default=True,
+    help="The demo's dataset: built there when missing (12 objects x 5 records, 4 clutter, "
+    "2 novel), else reused as it is.",
+)
 @click.pass_context
-def demo(ctx: click.Context, out: Path | None, force: bool) -> None:
-    """The main job on the built-in default: builds (or reuses) the small dataset, learns a
+def demo(ctx: click.Context, out: Path | None, force: bool, dataset_path: Path) -> None:
+    """The main job on the built-in default: builds (or reuses) the demo dataset, learns a
     hier-feat model per grasp type, draws the feature figures, runs one simulated grasp
     trial per type, and writes a report folder (summary.md, figures, meshcat HTML)."""
     from drake_hiergrasp.report import run_demo
 
     out = _fresh_dir(out, "demo", force)
     ctx.invoke(render, scenario_name="default", overrides=None, out=out, force=True, meshcat=True)
-    summary = run_demo(out, DEFAULT_SMALL_DATASET, echo=click.echo)
+    summary = run_demo(out, dataset_path, echo=click.echo)
     click.echo((out / "summary.md").read_text())
     click.echo(f"demo finished in {summary['seconds'] / 60:.1f} min; the report is in {out}")
 

@@ -112,19 +112,20 @@ def write_figures(
 
 
 def run_demo(out: Path, dataset_path: Path, echo=print) -> dict:
-    """The main job on the built-in default: small dataset → models → figures → one
-    simulated grasp trial per type → ``summary.md``. Returns the summary's numbers."""
+    """The main job on the built-in default: the demo dataset (``demo_config``, built when
+    ``dataset_path`` is missing) → models → figures → one simulated grasp trial per type, on
+    the first novel scene of that type → ``summary.md``. Returns the summary's numbers."""
     import torch
 
-    from drake_hiergrasp.dataset.generate import generate, small_config
+    from drake_hiergrasp.dataset.generate import demo_config, generate
     from drake_hiergrasp.scene.objects import load_object_set
     from drake_hiergrasp.trials import TrialConfig, placed_object, run_trial
 
     torch.set_num_threads(2)
     t0 = time.perf_counter()
     if not dataset_path.exists():
-        echo(f"building the small dataset {dataset_path} ...")
-        generate(small_config(), dataset_path)
+        echo(f"building the demo dataset {dataset_path} ...")
+        generate(demo_config(), dataset_path)
     net = make_backbone()
     summary: dict = {"dataset": str(dataset_path), "types": {}}
     models_dir = out / "models"
@@ -157,11 +158,15 @@ def run_demo(out: Path, dataset_path: Path, echo=print) -> dict:
             res = run_trial(cfg, model, net)
             entry["trial"] = {
                 "object": r.object_name,
+                "pose": {"xy": list(cfg.pose.xy), "yaw_deg": cfg.pose.yaw_deg},
                 "success": res.success,
                 "reason": res.reason,
                 "lift_cm": 100 * res.lift,
                 "realtime_factor": res.realtime_factor,
+                "modes": [[float(tm), str(m)] for tm, m in res.modes],
+                "html": Path(cfg.html).name,
             }
+            echo(f"  {trial_outcome(entry['trial'])}")
         summary["types"][t] = entry
     summary["seconds"] = time.perf_counter() - t0
     (out / "summary.json").write_text(json.dumps(summary, indent=1) + "\n")
@@ -169,17 +174,24 @@ def run_demo(out: Path, dataset_path: Path, echo=print) -> dict:
     return summary
 
 
+def trial_outcome(trial: dict) -> str:
+    """One line: the object, success or the failure's reason, the lift."""
+    verdict = "success" if trial["success"] else f"failure: {trial['reason']}"
+    return f"{trial['object']}: {verdict} (lift {trial['lift_cm']:.1f} cm)"
+
+
 def summary_markdown(summary: dict) -> str:
     lines = [
         "# drake_hiergrasp demo",
         "",
-        f"Small dataset `{summary['dataset']}`; one hier-feat model per grasp type; one "
+        f"Demo dataset `{summary['dataset']}`; one hier-feat model per grasp type; one "
         "simulated grasp trial per type on a novel object. Figures in `figures/`, trial "
         "recordings in `trial_*.html` (open in a browser).",
         "",
         "| type | features kept (hand/thumb/index) | error on a novel frame (cm) | trial |",
         "|---|---|---|---|",
     ]
+    failures = []
     for t, e in summary["types"].items():
         k = e["features_kept"]
         err = e.get("prediction_error_cm")
@@ -189,14 +201,25 @@ def summary_markdown(summary: dict) -> str:
             else "no grasp"
         )
         tr = e.get("trial", {})
-        tr_s = (
-            f"{tr['object']}: {'success' if tr['success'] else 'failure: ' + tr['reason']} "
-            f"(lift {tr['lift_cm']:.1f} cm, realtime factor {tr['realtime_factor']:.2f})"
-            if tr
-            else "-"
-        )
+        tr_s = f"{trial_outcome(tr)}, realtime factor {tr['realtime_factor']:.2f}" if tr else "-"
         lines.append(
             f"| {t} | {k['hand_frame']}/{k['thumb_tip']}/{k['index_tip']} | {err_s} | {tr_s} |"
         )
+        if tr and not tr["success"]:
+            failures.append((t, tr))
+    for t, tr in failures:
+        pose = tr.get("pose", {})
+        where = (
+            f" at x {pose['xy'][0]:.3f} m, y {pose['xy'][1]:.3f} m, yaw {pose['yaw_deg']:.0f} deg"
+            if pose
+            else ""
+        )
+        phases = ", ".join(f"{m} at {tm:.1f} s" for tm, m in tr.get("modes", []))
+        lines += [
+            "",
+            f"The {t} trial failed ({tr['object']}{where}): {tr['reason']}.",
+            f"The controller's phases: {phases or 'none'}. "
+            f"`{tr.get('html', f'trial_{t}.html')}` shows the trial.",
+        ]
     lines += ["", f"Took {summary['seconds'] / 60:.1f} min.", ""]
     return "\n".join(lines)

@@ -26,7 +26,7 @@ def test_bad_scenario_is_one_clear_line(tmp_path, capsys):
 
 @pytest.mark.slow
 def test_demo_writes_the_report(tmp_path, capsys):
-    """The README's main job: models, figures, one trial per type, a summary."""
+    """The README's main job: models, figures, one successful trial per type, a summary."""
     import json
 
     out = tmp_path / "demo"
@@ -38,7 +38,8 @@ def test_demo_writes_the_report(tmp_path, capsys):
     for t in ("cylinder", "cuboid"):
         entry = summary["types"][t]
         assert entry["features_kept"]["thumb_tip"] > 0
-        assert isinstance(entry["trial"]["success"], bool)
+        # The demo shows the method working: both trials lift their object.
+        assert entry["trial"]["success"], f"{t} trial: {entry['trial']['reason']}"
         assert (out / f"trial_{t}.html").stat().st_size > 10_000
         assert (out / "models" / f"{t}.npz").exists()
         assert (out / "figures" / f"feature_tree_{t}.png").exists()
@@ -177,3 +178,34 @@ def test_evaluate_cv_on_the_small_dataset(small_dataset, tmp_path, capsys):
     for t in ("cylinder", "cuboid"):
         assert 0 < res["average"][t]["thumb_tip"] < 0.2
     assert "average" in (out / "cross_validation.md").read_text()
+
+
+def test_demo_summary_explains_a_failed_trial():
+    from drake_hiergrasp.report import summary_markdown
+
+    kept = {"hand_frame": 5, "thumb_tip": 15, "index_tip": 15}
+    trial = {
+        "object": "tumbler",
+        "pose": {"xy": [0.514, 0.079], "yaw_deg": -2.8},
+        "success": False,
+        "reason": "object slipped: it rose 1.0 cm and is no longer in the hand",
+        "lift_cm": 1.0,
+        "realtime_factor": 2.0,
+        "modes": [[0.0, "arm"], [5.2, "hand"], [7.9, "close"], [9.0, "lift"]],
+        "html": "trial_cylinder.html",
+    }
+    ok = dict(trial, object="cracker_box", success=True, reason="", lift_cm=14.3)
+    md = summary_markdown(
+        {
+            "dataset": "d.h5",
+            "seconds": 60.0,
+            "types": {
+                "cylinder": {"features_kept": kept, "trial": trial},
+                "cuboid": {"features_kept": kept, "trial": ok},
+            },
+        }
+    )
+    assert "tumbler: failure: object slipped" in md and "cracker_box: success" in md
+    assert "The cylinder trial failed (tumbler at x 0.514 m, y 0.079 m" in md
+    assert "arm at 0.0 s, hand at 5.2 s, close at 7.9 s, lift at 9.0 s" in md
+    assert "trial_cylinder.html" in md and "The cuboid trial failed" not in md

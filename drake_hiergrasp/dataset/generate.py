@@ -133,6 +133,20 @@ def small_config(seed: int = 2017) -> DatasetConfig:
     )
 
 
+def demo_config(seed: int = 2017) -> DatasetConfig:
+    """The demo's dataset (``hiergrasp demo``): every training object (6 per type) x 5
+    records, 2 clutter scenes per type, 1 scene per novel object of 2. The novel scenes,
+    where the demo's trials place their objects, are ``small_config``'s."""
+    return DatasetConfig(
+        seed=seed,
+        records_per_object=5,
+        clutter_per_type=2,
+        novel_per_object=1,
+        objects=[],
+        novel_objects=["tumbler", "cracker_box"],
+    )
+
+
 def without_realism(config: DatasetConfig) -> DatasetConfig:
     """``config`` with every realism change off (head camera, wood table, no room, renderer
     background, exact colour and depth, the original labels): the dataset as generated
@@ -583,6 +597,7 @@ def generate(config: DatasetConfig, path, overwrite: bool = False, progress: boo
 __all__ = [
     "DatasetConfig",
     "DatasetGenerator",
+    "demo_config",
     "generate",
     "plan_jobs",
     "small_config",
