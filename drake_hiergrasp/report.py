@@ -114,11 +114,16 @@ def write_figures(
 def run_demo(out: Path, dataset_path: Path, echo=print) -> dict:
     """The main job on the built-in default: the demo dataset (``demo_config``, built when
     ``dataset_path`` is missing) → models → figures → one simulated grasp trial per type, on
-    the first novel scene of that type → ``summary.md``. Returns the summary's numbers."""
+    the first novel scene of that type → ``summary.md``. Returns the summary's numbers.
+
+    The trials render their objects in the texture style the dataset's records have
+    (``DatasetConfig.object_textures``), so the models see in the simulated trial the kind
+    of appearance they learned from."""
     import torch
 
-    from drake_hiergrasp.dataset.generate import demo_config, generate
+    from drake_hiergrasp.dataset.generate import _with_object_sets, demo_config, generate
     from drake_hiergrasp.scene.objects import load_object_set
+    from drake_hiergrasp.scene.scenario import load_scenario
     from drake_hiergrasp.trials import TrialConfig, placed_object, run_trial
 
     torch.set_num_threads(2)
@@ -133,9 +138,16 @@ def run_demo(out: Path, dataset_path: Path, echo=print) -> dict:
     with GraspDataset.open(dataset_path) as ds:
         models = learn_models(ds, net, models_dir)
         novel = {t: [ds[i] for i in ds.select(grasp_type=t, split="novel")] for t in models}
+        style = str(ds.config.get("object_textures", ""))
     echo("drawing figures ...")
     write_figures(dataset_path, out / "figures", net=net, models=models, compare=False)
     specs = load_object_set("novel")
+    object_set = (
+        _with_object_sets(load_scenario("default"), specs, texture_style=style).object_set
+        if style
+        else "novel"
+    )
+    summary["trial_textures"] = style or "the object set's own"
     for t, model in models.items():
         entry = {"features_kept": {e: len(m.features) for e, m in model.effectors.items()}}
         if novel[t]:
@@ -152,6 +164,7 @@ def run_demo(out: Path, dataset_path: Path, echo=print) -> dict:
             echo(f"simulating a grasp trial on {r.object_name} ...")
             cfg = TrialConfig(
                 object_name=r.object_name,
+                object_set=object_set,
                 pose=placed_object(specs[r.object_name], r.X_WO),
                 html=str(out / f"trial_{t}.html"),
             )
@@ -181,12 +194,14 @@ def trial_outcome(trial: dict) -> str:
 
 
 def summary_markdown(summary: dict) -> str:
+    textures = summary.get("trial_textures", "the object set's own")
     lines = [
         "# drake_hiergrasp demo",
         "",
         f"Demo dataset `{summary['dataset']}`; one hier-feat model per grasp type; one "
-        "simulated grasp trial per type on a novel object. Figures in `figures/`, trial "
-        "recordings in `trial_*.html` (open in a browser).",
+        "simulated grasp trial per type on a novel object, textured as the dataset's "
+        f"records are ({textures}). Figures in `figures/`, trial recordings in "
+        "`trial_*.html` (open in a browser).",
         "",
         "| type | features kept (hand/thumb/index) | error on a novel frame (cm) | trial |",
         "|---|---|---|---|",
