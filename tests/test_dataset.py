@@ -48,6 +48,18 @@ def records(tiny_dataset):
         return [ds[i] for i in range(len(ds))]
 
 
+def test_demo_plan_keeps_the_small_datasets_novel_scenes():
+    """The demo's trials stand where the small dataset's novel scenes put the objects."""
+    from drake_hiergrasp.dataset.generate import demo_config, small_config
+
+    jobs = plan_jobs(demo_config())
+    single = [j for j in jobs if j.split == "single"]
+    assert len(single) == 60 and len({j.target for j in single}) == 12
+    novel = [(j.target, list(j.seed)) for j in jobs if j.split == "novel"]
+    small = [(j.target, list(j.seed)) for j in plan_jobs(small_config()) if j.split == "novel"]
+    assert novel == small and [t for t, _ in novel] == ["tumbler", "cracker_box"]
+
+
 def test_full_dataset_plan_has_the_papers_counts():
     jobs = plan_jobs(DatasetConfig())
     single = [j for j in jobs if j.split == "single"]
