@@ -112,19 +112,25 @@ def write_figures(
 
 
 def run_demo(out: Path, dataset_path: Path, echo=print) -> dict:
-    """The main job on the built-in default: small dataset → models → figures → one
-    simulated grasp trial per type → ``summary.md``. Returns the summary's numbers."""
+    """The main job on the built-in default: the demo dataset (``demo_config``, built when
+    ``dataset_path`` is missing) → models → figures → one simulated grasp trial per type, on
+    the first novel scene of that type → ``summary.md``. Returns the summary's numbers.
+
+    The trials render their objects in the texture style the dataset's records have
+    (``DatasetConfig.object_textures``), so the models see in the simulated trial the kind
+    of appearance they learned from."""
     import torch
 
-    from drake_hiergrasp.dataset.generate import generate, small_config
+    from drake_hiergrasp.dataset.generate import _with_object_sets, demo_config, generate
     from drake_hiergrasp.scene.objects import load_object_set
+    from drake_hiergrasp.scene.scenario import load_scenario
     from drake_hiergrasp.trials import TrialConfig, placed_object, run_trial
 
     torch.set_num_threads(2)
     t0 = time.perf_counter()
     if not dataset_path.exists():
-        echo(f"building the small dataset {dataset_path} ...")
-        generate(small_config(), dataset_path)
+        echo(f"building the demo dataset {dataset_path} ...")
+        generate(demo_config(), dataset_path)
     net = make_backbone()
     summary: dict = {"dataset": str(dataset_path), "types": {}}
     models_dir = out / "models"
@@ -132,9 +138,16 @@ def run_demo(out: Path, dataset_path: Path, echo=print) -> dict:
     with GraspDataset.open(dataset_path) as ds:
         models = learn_models(ds, net, models_dir)
         novel = {t: [ds[i] for i in ds.select(grasp_type=t, split="novel")] for t in models}
+        style = str(ds.config.get("object_textures", ""))
     echo("drawing figures ...")
     write_figures(dataset_path, out / "figures", net=net, models=models, compare=False)
     specs = load_object_set("novel")
+    object_set = (
+        _with_object_sets(load_scenario("default"), specs, texture_style=style).object_set
+        if style
+        else "novel"
+    )
+    summary["trial_textures"] = style or "the object set's own"
     for t, model in models.items():
         entry = {"features_kept": {e: len(m.features) for e, m in model.effectors.items()}}
         if novel[t]:
@@ -151,17 +164,22 @@ def run_demo(out: Path, dataset_path: Path, echo=print) -> dict:
             echo(f"simulating a grasp trial on {r.object_name} ...")
             cfg = TrialConfig(
                 object_name=r.object_name,
+                object_set=object_set,
                 pose=placed_object(specs[r.object_name], r.X_WO),
                 html=str(out / f"trial_{t}.html"),
             )
             res = run_trial(cfg, model, net)
             entry["trial"] = {
                 "object": r.object_name,
+                "pose": {"xy": list(cfg.pose.xy), "yaw_deg": cfg.pose.yaw_deg},
                 "success": res.success,
                 "reason": res.reason,
                 "lift_cm": 100 * res.lift,
                 "realtime_factor": res.realtime_factor,
+                "modes": [[float(tm), str(m)] for tm, m in res.modes],
+                "html": Path(cfg.html).name,
             }
+            echo(f"  {trial_outcome(entry['trial'])}")
         summary["types"][t] = entry
     summary["seconds"] = time.perf_counter() - t0
     (out / "summary.json").write_text(json.dumps(summary, indent=1) + "\n")
@@ -169,17 +187,26 @@ def run_demo(out: Path, dataset_path: Path, echo=print) -> dict:
     return summary
 
 
+def trial_outcome(trial: dict) -> str:
+    """One line: the object, success or the failure's reason, the lift."""
+    verdict = "success" if trial["success"] else f"failure: {trial['reason']}"
+    return f"{trial['object']}: {verdict} (lift {trial['lift_cm']:.1f} cm)"
+
+
 def summary_markdown(summary: dict) -> str:
+    textures = summary.get("trial_textures", "the object set's own")
     lines = [
         "# drake_hiergrasp demo",
         "",
-        f"Small dataset `{summary['dataset']}`; one hier-feat model per grasp type; one "
-        "simulated grasp trial per type on a novel object. Figures in `figures/`, trial "
-        "recordings in `trial_*.html` (open in a browser).",
+        f"Demo dataset `{summary['dataset']}`; one hier-feat model per grasp type; one "
+        "simulated grasp trial per type on a novel object, textured as the dataset's "
+        f"records are ({textures}). Figures in `figures/`, trial recordings in "
+        "`trial_*.html` (open in a browser).",
         "",
         "| type | features kept (hand/thumb/index) | error on a novel frame (cm) | trial |",
         "|---|---|---|---|",
     ]
+    failures = []
     for t, e in summary["types"].items():
         k = e["features_kept"]
         err = e.get("prediction_error_cm")
@@ -189,14 +216,25 @@ def summary_markdown(summary: dict) -> str:
             else "no grasp"
         )
         tr = e.get("trial", {})
-        tr_s = (
-            f"{tr['object']}: {'success' if tr['success'] else 'failure: ' + tr['reason']} "
-            f"(lift {tr['lift_cm']:.1f} cm, realtime factor {tr['realtime_factor']:.2f})"
-            if tr
-            else "-"
-        )
+        tr_s = f"{trial_outcome(tr)}, realtime factor {tr['realtime_factor']:.2f}" if tr else "-"
         lines.append(
             f"| {t} | {k['hand_frame']}/{k['thumb_tip']}/{k['index_tip']} | {err_s} | {tr_s} |"
         )
+        if tr and not tr["success"]:
+            failures.append((t, tr))
+    for t, tr in failures:
+        pose = tr.get("pose", {})
+        where = (
+            f" at x {pose['xy'][0]:.3f} m, y {pose['xy'][1]:.3f} m, yaw {pose['yaw_deg']:.0f} deg"
+            if pose
+            else ""
+        )
+        phases = ", ".join(f"{m} at {tm:.1f} s" for tm, m in tr.get("modes", []))
+        lines += [
+            "",
+            f"The {t} trial failed ({tr['object']}{where}): {tr['reason']}.",
+            f"The controller's phases: {phases or 'none'}. "
+            f"`{tr.get('html', f'trial_{t}.html')}` shows the trial.",
+        ]
     lines += ["", f"Took {summary['seconds'] / 60:.1f} min.", ""]
     return "\n".join(lines)
