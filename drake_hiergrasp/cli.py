@@ -196,14 +196,30 @@ def dataset() -> None:
     help=f"Dataset file (default: {DEFAULT_DATASET}, or {DEFAULT_SMALL_DATASET} with --small).",
 )
 @click.option("--seed", type=int, default=2017, show_default=True)
+@click.option(
+    "--paper",
+    is_flag=True,
+    help="The paper's setting: R2's head camera, exact depth, the original labels (every "
+    "realism change off); default file data/r2_grasps_paper.h5.",
+)
 @click.option("--force", is_flag=True, help="Replace an existing dataset file.")
-def dataset_build(small: bool, out: Path | None, seed: int, force: bool) -> None:
+def dataset_build(small: bool, out: Path | None, seed: int, force: bool, paper: bool) -> None:
     """Render scenes and solve demonstrated grasps: 120 single-object records (12 objects
     x 10), 24 cluttered scenes and 50 novel-object scenes."""
-    from drake_hiergrasp.dataset.generate import DatasetConfig, generate, small_config
+    from drake_hiergrasp.dataset.generate import (
+        DatasetConfig,
+        generate,
+        small_config,
+        without_realism,
+    )
 
     config = small_config(seed) if small else DatasetConfig(seed=seed)
-    out = out or (DEFAULT_SMALL_DATASET if small else DEFAULT_DATASET)
+    if paper:
+        config = without_realism(config)
+    default = DEFAULT_SMALL_DATASET if small else DEFAULT_DATASET
+    if paper:
+        default = default.with_name(default.stem + "_paper.h5")
+    out = out or default
     if out.is_dir():
         raise UsageError(f"--out {out} is a folder; give the dataset file to write (.h5)")
     summary = generate(config, out, overwrite=force)
