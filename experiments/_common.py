@@ -44,8 +44,14 @@ def evaluator(args) -> Evaluator:
 def write(args, stem: str, result: dict, markdown: str, command: str) -> None:
     """Writes ``<stem>.json`` and ``<stem>.md`` (with the command that reproduces them)."""
     args.out.mkdir(parents=True, exist_ok=True)
+    import subprocess
+
+    head = subprocess.run(
+        ["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, cwd=RESULTS
+    ).stdout.strip()
     result = result | {
         "command": command,
+        "commit": result.get("commit") or head or "unknown",
         "machine": platform.processor() or platform.machine(),
         "torch_threads": torch.get_num_threads(),
         "date": time.strftime("%Y-%m-%d"),
