@@ -108,6 +108,9 @@ def test_predict_on_a_tum_frame_with_fx_options(real, small_models, tmp_path, ca
     assert rc == 2 and "--force" in text
 
 
+NO_GRASP = object()
+
+
 def test_predict_errors_are_one_clear_line(real, small_models, tmp_path, capsys):
     model = str(small_models["cuboid"])
     color = str(real / "primesense_single" / "color_0.png")
@@ -135,7 +138,8 @@ def test_predict_errors_are_one_clear_line(real, small_models, tmp_path, capsys)
         ),
         (["--depth", str(real / "primesense_single" / "depth_0.npy"), "--fx", "525"], "all four"),
     ]
-    # A frame where the learned features do not fire: said so, not guessed.
+    # A frame where the renders-trained small model finds no grasp it can stand by (too
+    # few features fire, or the tips land under the mat): said so, not guessed.
     cases.append(
         (
             [
@@ -144,14 +148,18 @@ def test_predict_errors_are_one_clear_line(real, small_models, tmp_path, capsys)
                 "--intrinsics",
                 str(real / "primesense.intr"),
             ],
-            "too few features fired",
+            NO_GRASP,
         )
     )
     for extra, needle in cases:
         rc, text = _run(base + extra, capsys)
         # Input errors exit 2; a grasp that was looked for and not found exits 1.
-        assert rc == (1 if needle == "too few features fired" else 2), text
-        assert needle in text and "Traceback" not in text
+        assert rc == (1 if needle is NO_GRASP else 2), text
+        if needle is NO_GRASP:
+            assert "too few features fired" in text or "no grasp:" in text, text
+        else:
+            assert needle in text
+        assert "Traceback" not in text
         assert len(text.strip().splitlines()) == 1
     truncated = tmp_path / "bad.npz"
     truncated.write_bytes(Path(model).read_bytes()[:200])
