@@ -82,6 +82,7 @@ def main() -> None:
     from drake_hiergrasp.features.model_io import load_model
     from drake_hiergrasp.perception.backbones import make_backbone
 
+    commit = _commit()  # the code this run imports, whatever is committed meanwhile
     torch.set_num_threads(2)
     net = make_backbone(args.backbone)
     t0 = time.perf_counter()
@@ -140,7 +141,7 @@ def main() -> None:
         t1 = time.perf_counter()
         rows = run_benchmark(targets, models, net, args.data, pictures)
         eval_s = time.perf_counter() - t1
-    result = {"commit": _commit()} | summarize(rows)
+    result = {"commit": commit} | summarize(rows)
     result |= {"real_demonstrations": len(real), "learning_s": learn_s, "evaluation_s": eval_s}
     by_type = {t: [r for r in rows if r["object_type"] == t] for t in GRASP_TYPES}
     sources = sorted({r["source"] for r in rows})

@@ -64,6 +64,7 @@ def main() -> None:
     from drake_hiergrasp.features.learning import FeatureConfig, FeatureLearner
     from drake_hiergrasp.perception.backbones import make_backbone
 
+    commit = _commit()  # the code this run imports, whatever is committed meanwhile
     torch.set_num_threads(2)
     net = make_backbone(args.backbone)
     targets = real_targets(args.data, json.loads(MARKED.read_text())["frames"])
@@ -92,7 +93,7 @@ def main() -> None:
         results[name] = s
         print(name, s["plausible"], s["plausible_held_out"], flush=True)
     lines = [
-        f"Real-frame benchmark by training-render variant (commit {_commit()}); plausible "
+        f"Real-frame benchmark by training-render variant (commit {commit}); plausible "
         "fraction of the targets, all sources and held-out sources only (deepim_demo, uoc_demo, "
         "osd_uoais); mean tip error on the posed deepim_demo targets with a grasp.",
         "",
@@ -110,7 +111,7 @@ def main() -> None:
             f"{'-' if te is None else f'{te:.2f}'} | {'-' if tc is None else f'{100 * tc:.0f} %'} |"
         )
     out = {
-        "commit": _commit(),
+        "commit": commit,
         "variants": {n: {k: v for k, v in s.items() if k != "targets"} for n, s in results.items()},
         "dataset_seed": 2017,
     }
