@@ -166,8 +166,9 @@ def _record(demo: RealDemo, index: int, rule=None) -> GraspRecord:
     """Solves R2's hand for a demonstration (see the module docstring): the real table
     becomes the simulated table, the demonstrated object (or the tips) is put in front
     of R2, and the real camera keeps its view of it."""
+    plane_C = segment_object(demo.frame).plane_C
     for k, (x, y, turn) in enumerate(PLACEMENTS):
-        solved = _solve(demo, index, (x, y), turn, rule, seed=index * 7 + k)
+        solved = _solve(demo, plane_C, index, (x, y), turn, rule, seed=index * 7 + k)
         if solved is not None:
             return _finish(demo, index, *solved)
     raise DemoError(
@@ -176,7 +177,7 @@ def _record(demo: RealDemo, index: int, rule=None) -> GraspRecord:
     )
 
 
-def _solve(demo: RealDemo, index: int, xy, turn_deg: float, rule, seed: int):
+def _solve(demo: RealDemo, plane_C: np.ndarray, index: int, xy, turn_deg: float, rule, seed: int):
     import dataclasses
 
     from drake_hiergrasp.dataset.demonstration import DemonstrationSolver, grasp_targets
@@ -185,8 +186,7 @@ def _solve(demo: RealDemo, index: int, xy, turn_deg: float, rule, seed: int):
     from drake_hiergrasp.scene.objects import ObjectSpec
     from drake_hiergrasp.scene.scenario import PlacedObject, load_scenario
 
-    seg = segment_object(demo.frame)
-    n, d = seg.up_C, seg.plane_C[3]
+    n, d = plane_C[:3], plane_C[3]
     # The table frame T in the camera: z up the table, x the view along it (the world of
     # the simulated R2, whose head camera looks along +x), turned by turn_deg.
     x = np.array([0.0, 0.0, 1.0]) - n[2] * n
@@ -227,14 +227,12 @@ def _solve(demo: RealDemo, index: int, xy, turn_deg: float, rule, seed: int):
 
 
 def _finish(demo: RealDemo, index: int, scene, context, X_WC, X_WO, solution) -> GraspRecord:
-    from drake_hiergrasp.dataset.generate import hand_frame_names, r2_joint_positions
+    from drake_hiergrasp.dataset.generate import hand_frames_in_camera, r2_joint_positions
 
     plant = scene.plant
     pc = plant.GetMyMutableContextFromRoot(context)
     plant.SetPositions(pc, solution.q)
-    X_CW = X_WC.inverse()
-    names = hand_frame_names(plant, scene.r2.model)
-    X_CF = {f: (X_CW @ plant.GetFrameByName(f).CalcPoseInWorld(pc)).GetAsMatrix4() for f in names}
+    X_CF = hand_frames_in_camera(plant, scene.r2.model, pc, X_WC)
     joint_names, q = r2_joint_positions(plant, scene.r2.model, pc)
     frame = RgbdFrame(demo.frame.color, demo.frame.depth, demo.frame.K, X_WC, _label(demo))
     # Given grasp points are what was demonstrated; R2's solved hand gives the posture.

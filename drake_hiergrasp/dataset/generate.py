@@ -417,12 +417,7 @@ class DatasetGenerator:
         plant = scene.plant
         plant_context = plant.GetMyMutableContextFromRoot(context)
         plant.SetPositions(plant_context, demo.q)
-        X_CW = frame.X_WC.inverse()
-        frames = hand_frame_names(plant, scene.r2.model)
-        X_CF = {
-            n: (X_CW @ plant.GetFrameByName(n).CalcPoseInWorld(plant_context)).GetAsMatrix4()
-            for n in frames
-        }
+        X_CF = hand_frames_in_camera(plant, scene.r2.model, plant_context, frame.X_WC)
         p = {n: X_CF[n][:3, 3] for n in (HAND_FRAME, THUMB_TIP, INDEX_TIP)}
         joint_names, q = r2_joint_positions(plant, scene.r2.model, plant_context)
         scene_objects = [
@@ -539,6 +534,16 @@ def hand_frame_names(plant, model) -> list[str]:
         ):
             names.append(name)
     return names
+
+
+def hand_frames_in_camera(plant, model, plant_context, X_WC) -> dict[str, np.ndarray]:
+    """4x4 pose in the camera frame C of every hand frame (``hand_frame_names``) at the
+    plant context's configuration."""
+    X_CW = X_WC.inverse()
+    return {
+        n: (X_CW @ plant.GetFrameByName(n).CalcPoseInWorld(plant_context)).GetAsMatrix4()
+        for n in hand_frame_names(plant, model)
+    }
 
 
 def r2_joint_positions(plant, model, context) -> tuple[list[str], np.ndarray]:

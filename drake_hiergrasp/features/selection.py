@@ -74,8 +74,6 @@ def choose_object(
             )
     if not segmentation.objects:
         raise LearningError("no object regions to choose from")
-    sc = config.segmentation
-    dilation = max(1, int(round(sc.dilation * frame.depth.shape[1] / sc.reference_width)))
     scores, boxes, best = [], [], (-np.inf, 0, types[0], None)
     h, w = frame.depth.shape
     n = min(max_objects, len(segmentation.objects))
@@ -85,7 +83,7 @@ def choose_object(
     whole = [k for k in range(n) if not _cut(boxes[k], w, h)] if n > 1 else []
     with parallel.one_torch_thread():
         for k in range(n):
-            seg = segmentation.with_object(k, dilation)
+            seg = segmentation.with_object(k)
             tracer = perceive_and_trace(frame, backbone, config, locate_at, seg)
             s = {m.object_type: conv5_score(m, backbone, tracer.p) for m in models}
             scores.append(s)

@@ -16,6 +16,7 @@ fits cameras from 0.3 to 1.5 m at any resolution.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 
 import cv2
@@ -154,15 +155,18 @@ class Segmentation:
     objects: list[np.ndarray] = field(default_factory=list)
     """(H, W) bool raw masks of the separate object regions on the table, largest first
     (one entry, the target, when a target was given)."""
+    dilation: int = 5
+    """The radius (pixels) ``mask`` was dilated by from ``raw_mask``."""
 
     @property
     def up_C(self) -> np.ndarray:
         return self.plane_C[:3]
 
-    def with_object(self, k: int, dilation: int) -> Segmentation:
+    def with_object(self, k: int) -> Segmentation:
         """The same plane with only object ``k`` in the mask."""
         raw = self.objects[k]
-        return Segmentation(_dilate(raw, dilation), raw, self.plane_C, self.height, [raw])
+        r = self.dilation
+        return Segmentation(_dilate(raw, r), raw, self.plane_C, self.height, [raw], r)
 
 
 def _scale(frame: RgbdFrame, config: SegmentationConfig) -> float:
@@ -270,9 +274,16 @@ class _PlaneView:
         self.above = finite & (self.height > self.min_height) & (self.height < config.max_height)
         self.inliers = np.abs(self.height) < np.maximum(config.plane_distance, sigma)
         self.valid = finite
-        s = _scale(frame, config)
-        self.min_blob = config.min_blob_pixels * s * s
-        self.regions = _regions(self.above, self.inliers, finite, config, s, self.min_blob)
+        self.scale = _scale(frame, config)
+        self.min_blob = config.min_blob_pixels * self.scale**2
+        self.config = config
+
+    @functools.cached_property
+    def regions(self) -> list[np.ndarray]:
+        """The object regions standing on the plane (only a scene without a target needs
+        them)."""
+        c, s = self.config, self.scale
+        return _regions(self.above, self.inliers, self.valid, c, s, self.min_blob)
 
 
 def _open(m: np.ndarray) -> np.ndarray:
@@ -400,4 +411,5 @@ def segment_object(
         plane_C=view.plane,
         height=view.height,
         objects=objects,
+        dilation=dilation,
     )
