@@ -182,13 +182,15 @@ class HierarchicalFeatureLocator(LeafSystem):
     def __init__(self, model: GraspModel, backbone: Backbone):
         super().__init__()
         self.model, self.backbone = model, backbone
-        self.DeclareAbstractInputPort("perception", AbstractValue.Make(PerceptionOutput()))
+        self._perception = self.DeclareAbstractInputPort(
+            "perception", AbstractValue.Make(PerceptionOutput())
+        )
         self.DeclareAbstractOutputPort(
             "features", lambda: AbstractValue.Make(LocatedFeatures()), self._calc
         )
 
     def _calc(self, context, output):
-        out = self.get_input_port(0).Eval(context)
+        out = self._perception.Eval(context)
         if out.perception is None:
             output.set_value(LocatedFeatures(error=out.error or "nothing perceived"))
             return
@@ -215,13 +217,15 @@ class GraspPointGenerator(LeafSystem):
         super().__init__()
         self.model = model
         self.hand_from_tips = hand_from_tips
-        self.DeclareAbstractInputPort("features", AbstractValue.Make(LocatedFeatures()))
+        self._features = self.DeclareAbstractInputPort(
+            "features", AbstractValue.Make(LocatedFeatures())
+        )
         self.DeclareAbstractOutputPort(
             "targets", lambda: AbstractValue.Make(GraspTargets.none("")), self._calc
         )
 
     def _calc(self, context, output):
-        feats = self.get_input_port(0).Eval(context)
+        feats = self._features.Eval(context)
         if feats.error:
             output.set_value(GraspTargets.none(feats.error, "hier-feat"))
             return
@@ -282,13 +286,15 @@ class PointCloudGraspGenerator(LeafSystem):
         super().__init__()
         self.model = model
         self.tips_H = tips_H
-        self.DeclareAbstractInputPort("perception", AbstractValue.Make(PerceptionOutput()))
+        self._perception = self.DeclareAbstractInputPort(
+            "perception", AbstractValue.Make(PerceptionOutput())
+        )
         self.DeclareAbstractOutputPort(
             "targets", lambda: AbstractValue.Make(GraspTargets.none("")), self._calc
         )
 
     def _calc(self, context, output):
-        out = self.get_input_port(0).Eval(context)
+        out = self._perception.Eval(context)
         if out.perception is None:
             output.set_value(GraspTargets.none(out.error or "nothing perceived", "point-cloud"))
             return

@@ -1,12 +1,12 @@
 """Simulated grasp trials: the whole diagram, one object, perceive → pre-shape → close → lift.
 
-``build_grasp_diagram`` reads like the data flow of ``../shared/DESIGN.md``: the scene
-(R2, table, object), the head camera, the masked CNN perceiver, the hierarchical-feature
-locator and the grasp-point generator (or, for ``method="point-cloud"``, the point-cloud
-generator in their place, nothing else changed), the sequenced controller, gravity
-feed-forward, and optionally meshcat. ``run_trial`` simulates it (``simulate_trial``, which
-logs the object's pose, the controller's mode and the contacts: a ``TrialLog``), then judges
-the log (``judge``, pure: success and the reason).
+``build_grasp_diagram`` reads like the data flow of the paper's Fig. 1: the grasp station
+(R2, table, object, head camera, gravity feed-forward, optionally meshcat:
+``drake_hiergrasp.station``), the grasp-point generator named by ``TrialConfig.method``
+(``drake_hiergrasp.grasping``: hier-feat, point-cloud, oracle or one a user registered) and
+the sequenced controller, connected by port name only. ``run_trial`` simulates it
+(``simulate_trial``, which logs the object's pose, the controller's mode and the contacts:
+a ``TrialLog``), then judges the log (``judge``, pure: success and the reason).
 
 Physics (``Scenario.plant_config``): a discrete MultibodyPlant with the SAP solver (needed by
 the hand's coupler constraints), 5 ms steps in trials (``TrialConfig.time_step``; scenes
@@ -29,10 +29,9 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from pydrake.common.value import AbstractValue
 from pydrake.geometry import Meshcat
 from pydrake.systems.analysis import Simulator
-from pydrake.systems.primitives import ConstantValueSource
+from pydrake.systems.framework import Diagram, DiagramBuilder, System
 
 from drake_hiergrasp.control.grasp_controller import (
     ControllerConfig,
@@ -41,9 +40,10 @@ from drake_hiergrasp.control.grasp_controller import (
     SequencedGraspController,
     controller_for,
 )
-from drake_hiergrasp.control.position import add_gravity_compensation
 from drake_hiergrasp.features.learning import GraspModel
 from drake_hiergrasp.features.model_io import ModelFileError, load_model
+from drake_hiergrasp.grasping import GRASP_TARGETS, GeneratorInputs, make_grasp_generator
+from drake_hiergrasp.grasping import demonstration_targets as demonstration_targets  # callers
 from drake_hiergrasp.judging import (  # TrialResult and judge: callers import them here too
     SAMPLE_PERIOD,
     TrialLog,
@@ -51,41 +51,18 @@ from drake_hiergrasp.judging import (  # TrialResult and judge: callers import t
     TrialSample,
     judge,
 )
-from drake_hiergrasp.perception.backbones import Backbone, make_backbone
-from drake_hiergrasp.robot.kinematics import hand_tips_in_hand_frame
-from drake_hiergrasp.robot.r2 import HAND_FRAME
-from drake_hiergrasp.scene.build import build_scene
+from drake_hiergrasp.perception.backbones import Backbone
+from drake_hiergrasp.scene.build import Scene
 from drake_hiergrasp.scene.build import placed_object as placed_object  # callers import it here
 from drake_hiergrasp.scene.contacts import robot_contact
 from drake_hiergrasp.scene.objects import ObjectSpec, SceneError, load_object_set
 from drake_hiergrasp.scene.scenario import PlacedObject, Scenario, load_scenario
-from drake_hiergrasp.sensing.rgbd import add_rgbd_sensor
-from drake_hiergrasp.systems import (
-    GraspPointGenerator,
-    HierarchicalFeatureLocator,
-    MaskedCnnPerceiver,
-    PointCloudGraspGenerator,
-)
-from drake_hiergrasp.visualization import add_meshcat, draw_targets, save_recording
+from drake_hiergrasp.station import GraspStation, connect_by_name, make_grasp_station
+from drake_hiergrasp.visualization import draw_targets, save_recording
 
 TRIAL_METHODS = ("hier-feat", "point-cloud")
-"""The methods of the paper's Table III ('oracle' also exists, for diagnosis)."""
-
-
-def demonstration_targets(record, model: GraspModel) -> GraspTargets:
-    """A dataset record's demonstrated hand frame, tips and hand orientation as targets,
-    pre-shaped as the model's posture (an 'oracle' grasp-point generator)."""
-    X_WC = record.frame.X_WC
-    R_WH = X_WC.rotation().matrix() @ np.asarray(record.X_CF[HAND_FRAME])[:3, :3]
-    q = None if model.posture is None else np.asarray(model.posture.q_hand, float)
-    return GraspTargets(
-        X_WC.multiply(record.p_CH),
-        X_WC.multiply(record.p_CT),
-        X_WC.multiply(record.p_CI),
-        R_WH,
-        q,
-        source="oracle",
-    )
+"""The methods of the paper's Table III ('oracle' and any registered generator also run:
+``drake_hiergrasp.grasping.grasp_generator_names``)."""
 
 
 @dataclass
@@ -99,7 +76,8 @@ class TrialConfig:
     model_path: str = ""
     """A trained model of the object's grasp type (``hiergrasp train``)."""
     method: str = "hier-feat"
-    """'hier-feat' or 'point-cloud' (the grasp-point generator swapped, nothing else)."""
+    """The grasp-point generator, by its registered name: 'hier-feat', 'point-cloud',
+    'oracle' or one added with ``register_grasp_generator`` (only it changes)."""
     scenario: str = "default"
     hand_from_tips: float = 1.0
     """hier-feat: how much the hand target follows the predicted tips rather than its own
@@ -139,13 +117,18 @@ def trial_scenario(config: TrialConfig) -> Scenario:
 class GraspDiagram:
     """The built diagram and handles to its parts."""
 
-    diagram: object
-    scene: object
+    diagram: Diagram
+    station: GraspStation
     controller: SequencedGraspController
-    generator: object
-    locator: HierarchicalFeatureLocator | None
+    generator: System
+    """The grasp-point generator (output ``grasp_targets``; hier-feat also ``features``)."""
     meshcat: Meshcat | None
     spec: ObjectSpec
+
+    @property
+    def scene(self) -> Scene:
+        """The station's scene: plant, scene graph, R2, the objects' bodies."""
+        return self.station.scene
 
 
 def build_grasp_diagram(
@@ -154,74 +137,46 @@ def build_grasp_diagram(
     backbone: Backbone | None = None,
     meshcat: Meshcat | None = None,
 ) -> GraspDiagram:
-    """Scene → head camera → perceiver → locator → grasp points → controller → plant."""
+    """Station → grasp-point generator (``config.method``) → sequenced controller → station,
+    connected by port name.
+
+    ``model`` (else loaded from ``config.model_path``) and ``backbone`` (else made from the
+    model's) are loaded only if the generator needs them. Raises ``ValueError`` for an
+    unknown method (naming the registered ones), ``SceneError`` and ``ModelFileError``."""
     scenario = trial_scenario(config)
-    scene = build_scene(scenario)
-    b, plant = scene.builder, scene.plant
-    spec = load_object_set(scenario.object_set)[config.object_name]
-    if model is None:
-        model = load_model(config.model_path)
-    backbone = backbone or make_backbone(model.backbone, roles=tuple(model.roles))
-
-    camera = add_rgbd_sensor(b, scene)
-    perceiver = b.AddSystem(MaskedCnnPerceiver(backbone, model.perception))
-    perceiver.set_name("masked_cnn_perceiver")
-    info = b.AddSystem(
-        ConstantValueSource(
-            AbstractValue.Make(camera.default_color_render_camera().core().intrinsics())
-        )
-    )
-    b.Connect(camera.color_image_output_port(), perceiver.GetInputPort("color_image"))
-    b.Connect(camera.depth_image_32F_output_port(), perceiver.GetInputPort("depth_image_32f"))
-    b.Connect(camera.body_pose_in_world_output_port(), perceiver.GetInputPort("camera_pose"))
-    b.Connect(info.get_output_port(), perceiver.GetInputPort("camera_info"))
-
-    locator = None
-    if config.method == "hier-feat":
-        locator = b.AddSystem(HierarchicalFeatureLocator(model, backbone))
-        locator.set_name("hierarchical_feature_locator")
-        generator = b.AddSystem(GraspPointGenerator(model, config.hand_from_tips))
-        generator.set_name("grasp_point_generator")
-        b.Connect(perceiver.GetOutputPort("perception"), locator.get_input_port(0))
-        b.Connect(locator.get_output_port(0), generator.get_input_port(0))
-    elif config.method == "point-cloud":
-        if model.posture is None:
-            raise ModelFileError("the model carries no hand posture; retrain it")
-        tips = hand_tips_in_hand_frame(plant, scene.r2.model, model.posture.q_hand)
-        generator = b.AddSystem(PointCloudGraspGenerator(model, tips))
-        generator.set_name("point_cloud_grasp_generator")
-        b.Connect(perceiver.GetOutputPort("perception"), generator.get_input_port(0))
-    elif config.method == "oracle" and config.oracle_targets is not None:
-        generator = b.AddSystem(ConstantValueSource(AbstractValue.Make(config.oracle_targets)))
-        generator.set_name("oracle_targets")
-    else:
-        raise ValueError(f"unknown trial method '{config.method}'; choose from {TRIAL_METHODS}")
-
-    q0 = np.array(list(scenario.r2.arm_initial) + list(scenario.r2.hand_initial))
-    controller = b.AddSystem(
-        SequencedGraspController(
-            plant,
-            scene.r2.model,
-            config.controller or controller_for(spec.grasp_type),
-            q0,
-            scene.scene_graph.model_inspector(),
-        )
-    )
-    b.Connect(plant.get_contact_results_output_port(), controller.GetInputPort("contact_results"))
-    controller.set_name("sequenced_grasp_controller")
-    b.Connect(generator.get_output_port(0), controller.targets_input_port())
-    b.Connect(plant.get_state_output_port(), controller.plant_state_input_port())
-    b.Connect(
-        controller.GetOutputPort("desired_state"),
-        plant.get_desired_state_input_port(scene.r2.model),
-    )
-    add_gravity_compensation(b, scene)
     if config.meshcat or config.html:
         meshcat = meshcat or Meshcat()
-        add_meshcat(b, scene, meshcat)
+        station_meshcat = meshcat
+    else:
+        station_meshcat = None
+    b = DiagramBuilder()
+    station = b.AddSystem(make_grasp_station(scenario, station_meshcat))
+    spec = station.scene.object_specs[config.object_name]
+
+    inputs = GeneratorInputs(station, config, model, backbone)
+    generator = b.AddSystem(make_grasp_generator(config.method, inputs))
+    connect_by_name(b, station, generator)
+
+    q0 = np.array([*scenario.r2.arm_initial, *scenario.r2.hand_initial])
+    controller = b.AddSystem(
+        SequencedGraspController(
+            station.plant,
+            station.scene.r2.model,
+            config.controller or controller_for(spec.grasp_type),
+            q0,
+            station.scene_graph.model_inspector(),
+        )
+    )
+    controller.set_name("sequenced_grasp_controller")
+    b.Connect(generator.GetOutputPort(GRASP_TARGETS), controller.GetInputPort("targets"))
+    connect_by_name(b, station, controller, [f"{station.robot}.state", "contact_results"])
+    b.Connect(
+        controller.GetOutputPort("desired_state"),
+        station.GetInputPort(f"{station.robot}.desired_state"),
+    )
     diagram = b.Build()
     diagram.set_name("grasp_trial")
-    return GraspDiagram(diagram, scene, controller, generator, locator, meshcat, spec)
+    return GraspDiagram(diagram, station, controller, generator, meshcat, spec)
 
 
 def _off_table(p_WO: np.ndarray, table_top_z: float) -> bool:
@@ -241,10 +196,10 @@ def simulate_trial(
     t_start = time.perf_counter()
     log = TrialLog(config.object_name, config.method)
     try:
-        if model is None:
+        if model is None and config.model_path:
             model = load_model(config.model_path)
         spec = load_object_set(config.object_set)[config.object_name]
-        if spec.grasp_type != model.object_type:
+        if model is not None and spec.grasp_type != model.object_type:
             log.setup_error = (
                 f"wrong model: it was trained on {model.object_type}s and "
                 f"'{spec.name}' is a {spec.grasp_type}"
@@ -254,13 +209,15 @@ def simulate_trial(
     except (ModelFileError, SceneError, KeyError, ValueError) as e:
         log.setup_error = f"cannot set up the trial: {e}"
         return log
-    plant, ctrl = g.scene.plant, g.controller
+    station, ctrl = g.station, g.controller
     sim = Simulator(g.diagram)
     ctx = sim.get_mutable_context()
-    pc = plant.GetMyContextFromRoot(ctx)
+    sc = station.GetMyContextFromRoot(ctx)
     cc = ctrl.GetMyContextFromRoot(ctx)
-    body = g.scene.object_bodies[config.object_name]
-    X0 = body.EvalPoseInWorld(pc)
+    poses = station.GetOutputPort("body_poses")
+    contacts = station.GetOutputPort("contact_results")
+    body = int(g.scene.object_bodies[config.object_name].index())
+    X0 = poses.Eval(sc)[body]
     log.p_WO_start, log.R_WO_start = X0.translation(), X0.rotation().matrix()
     if g.meshcat is not None and config.html:
         g.meshcat.StartRecording(set_visualizations_while_recording=False)
@@ -269,20 +226,19 @@ def simulate_trial(
     log.perception_time = time.perf_counter() - t0
     targets = ctrl.targets(cc)
     if g.meshcat is not None and targets.ok:
-        feats = (
-            g.locator.get_output_port(0).Eval(g.locator.GetMyContextFromRoot(ctx))
-            if (g.locator is not None)
-            else None
-        )
+        feats = None
+        if g.generator.HasOutputPort("features"):
+            feats = g.generator.GetOutputPort("features").Eval(
+                g.generator.GetMyContextFromRoot(ctx)
+            )
         draw_targets(g.meshcat, targets, feats)
 
-    inspector = g.scene.scene_graph.model_inspector()
+    plant, inspector = station.plant, station.scene_graph.model_inspector()
     robot = set(plant.GetBodyIndices(g.scene.r2.model))
 
     def sample() -> TrialSample:
-        X = body.EvalPoseInWorld(pc)
-        results = plant.get_contact_results_output_port().Eval(pc)
-        touching, force = robot_contact(plant, inspector, results, body.index(), robot)
+        X = poses.Eval(sc)[body]
+        touching, force = robot_contact(plant, inspector, contacts.Eval(sc), body, robot)
         return TrialSample(
             ctx.get_time(),
             ctrl.mode(cc),
@@ -303,7 +259,7 @@ def simulate_trial(
             log.off_table = True
             break
     log.sim_time = ctx.get_time()
-    log.p_WO_end = body.EvalPoseInWorld(pc).translation()
+    log.p_WO_end = poses.Eval(sc)[body].translation()
     log.held = log.samples[-1].touches_hand
     log.mode_end, log.status = ctrl.mode(cc), ctrl.status(cc)
     log.targets = {

@@ -53,12 +53,12 @@ def _pipeline(frame, model, net, point_cloud=False):
     if point_cloud:
         tips = {"T": np.array([0.12, 0.05, 0.03]), "I": np.array([0.15, -0.03, 0.04])}
         gen = b.AddSystem(PointCloudGraspGenerator(model, tips))
-        b.Connect(perceiver.GetOutputPort("perception"), gen.get_input_port(0))
+        b.Connect(perceiver.GetOutputPort("perception"), gen.GetInputPort("perception"))
     else:
         locator = b.AddSystem(HierarchicalFeatureLocator(model, net))
         gen = b.AddSystem(GraspPointGenerator(model))
-        b.Connect(perceiver.GetOutputPort("perception"), locator.get_input_port(0))
-        b.Connect(locator.get_output_port(0), gen.get_input_port(0))
+        b.Connect(perceiver.GetOutputPort("perception"), locator.GetInputPort("perception"))
+        b.Connect(locator.GetOutputPort("features"), gen.GetInputPort("features"))
     d = b.Build()
     ctx = d.CreateDefaultContext()
 
@@ -172,7 +172,7 @@ def _controller_sim(targets: GraspTargets, config: ControllerConfig | None = Non
     ctrl = b.AddSystem(SequencedGraspController(plant, scene.r2.model, config, q0))
     src = b.AddSystem(ConstantValueSource(AbstractValue.Make(targets)))
     b.Connect(src.get_output_port(), ctrl.targets_input_port())
-    b.Connect(plant.get_state_output_port(), ctrl.plant_state_input_port())
+    b.Connect(plant.get_state_output_port(scene.r2.model), ctrl.state_input_port())
     b.Connect(
         ctrl.GetOutputPort("desired_state"), plant.get_desired_state_input_port(scene.r2.model)
     )

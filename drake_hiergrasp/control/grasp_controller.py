@@ -61,7 +61,7 @@ class SequencedGraspController(LeafSystem):
     Input ports:
       - ``targets`` (AbstractValue ``GraspTargets``): read once, when the trial starts
         (perception upstream runs only then), and again when ``replan`` is called.
-      - ``plant_state``: the MultibodyPlant's full state.
+      - ``r2.state``: R2's model-instance state (the station's ``r2.state``).
       - ``contact_results`` (only with ``inspector``): the plant's contact results.
     Output ports:
       - ``desired_state``: [q_d; 0] for the R2 model instance's actuators (actuator order).
@@ -95,7 +95,13 @@ class SequencedGraspController(LeafSystem):
         self._targets_port = self.DeclareAbstractInputPort(
             "targets", AbstractValue.Make(GraspTargets.none("not connected"))
         )
-        self._state_port = self.DeclareVectorInputPort("plant_state", plant.num_multibody_states())
+        # Where each actuated joint's position lies in R2's own state vector.
+        in_model = plant.GetPositionsFromArray(model, np.arange(plant.num_positions(), dtype=float))
+        local = {int(g): i for i, g in enumerate(in_model)}
+        self._q_local = np.array([local[int(g)] for g in self.kin.q_index])
+        self._state_port = self.DeclareVectorInputPort(
+            f"{plant.GetModelInstanceName(model)}.state", plant.num_multibody_states(model)
+        )
         self.DeclareVectorOutputPort("desired_state", BasicVector(2 * len(act)), self._calc_desired)
         self.DeclareVectorOutputPort("mode", BasicVector(1), self._calc_mode)
         self.DeclareVectorOutputPort("phi", BasicVector(1), self._calc_phi)
@@ -116,8 +122,8 @@ class SequencedGraspController(LeafSystem):
         """The ``targets`` input port."""
         return self._targets_port
 
-    def plant_state_input_port(self):
-        """The ``plant_state`` input port."""
+    def state_input_port(self):
+        """The ``r2.state`` input port (R2's model-instance state)."""
         return self._state_port
 
     def _calc_desired(self, context, output):
@@ -173,7 +179,7 @@ class SequencedGraspController(LeafSystem):
     # -- events -----------------------------------------------------------------------
     def _measured(self, context) -> np.ndarray:
         x = self._state_port.Eval(context)
-        return x[self.kin.q_index]
+        return x[self._q_local]
 
     def _latch(self, context, state) -> None:
         s = state.get_mutable_abstract_state(self._state).get_mutable_value()

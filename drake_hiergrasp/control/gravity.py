@@ -30,13 +30,13 @@ class GravityCompensation(LeafSystem):
             ],
             dtype=int,
         )
-        self.DeclareVectorInputPort("state", plant.num_multibody_states())
+        self._state = self.DeclareVectorInputPort("state", plant.num_multibody_states())
         self.DeclareVectorOutputPort(
             "actuation", BasicVector(plant.num_actuators()), self._calc_actuation
         )
 
     def _calc_actuation(self, context, output):
-        x = self.get_input_port(0).Eval(context)
+        x = self._state.Eval(context)
         self._plant.SetPositions(self._context, x[: self._nq])
         tau_g = self._plant.CalcGravityGeneralizedForces(self._context)
         output.SetFromVector(-tau_g[self._v_index])

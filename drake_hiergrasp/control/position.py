@@ -25,8 +25,8 @@ def add_gravity_compensation(builder: DiagramBuilder, scene) -> GravityCompensat
     plant = scene.plant
     gravity = builder.AddSystem(GravityCompensation(plant))
     gravity.set_name("gravity_compensation")
-    builder.Connect(plant.get_state_output_port(), gravity.get_input_port(0))
-    builder.Connect(gravity.get_output_port(0), plant.get_actuation_input_port())
+    builder.Connect(plant.get_state_output_port(), gravity.GetInputPort("state"))
+    builder.Connect(gravity.GetOutputPort("actuation"), plant.get_actuation_input_port())
     return gravity
 
 
