@@ -1,6 +1,6 @@
 """Simulated grasp trials: the whole diagram, one object, perceive → pre-shape → close → lift.
 
-``build_grasp_diagram`` reads like the data flow of the paper's Fig. 1: the grasp station
+``build_grasp_diagram`` reads like the method's data flow (paper Section IV): the grasp station
 (R2, table, object, head camera, gravity feed-forward, optionally meshcat:
 ``drake_hiergrasp.station``), the grasp-point generator named by ``TrialConfig.method``
 (``drake_hiergrasp.grasping``: hier-feat, point-cloud, oracle or one a user registered) and
@@ -10,9 +10,10 @@ a ``TrialLog``), then judges the log (``judge``, pure: success and the reason).
 
 Physics (``Scenario.plant_config``): a discrete MultibodyPlant with the SAP solver (needed by
 the hand's coupler constraints), 5 ms steps in trials (``TrialConfig.time_step``; scenes
-default to 2 ms), hydroelastic contact with a point-contact fallback; fingers and palm compliant at 1e6 Pa, objects 5e6 Pa, the table rigid; object
-masses 0.15-0.40 kg and friction 0.8-0.9 (``models/objects/novel.yaml``), table 0.8;
-phalanges 20 g; PD actuators integrated implicitly by the plant (DESIGN.md, "Measured").
+default to 2 ms), hydroelastic contact with a point-contact fallback; fingers and palm
+compliant at 1e6 Pa, objects 5e6 Pa, the table rigid; object masses 0.15-0.40 kg and
+friction 0.8-0.9 (``models/objects/novel.yaml``), table 0.8; phalanges 20 g; PD actuators
+integrated implicitly by the plant.
 
 Success (paper Section V, made measurable, ``drake_hiergrasp.judging.judge``): the object
 ends at least ``lift_success`` (10 cm) above where it started and still touches the hand
@@ -93,10 +94,8 @@ class TrialConfig:
     html: str = ""
     """Write a standalone meshcat HTML recording of the trial here (implies meshcat)."""
     time_step: float | None = 0.005
-    """The plant's time step for trials (s); None keeps the scenario's (2 ms). At 5 ms a
-    trial runs 1.3-1.6x faster than real time on 2 cores, at 2 ms 0.55-0.85x, and the
-    grasps benchmarked held at both (``benchmarks/bench_trial.py``; DESIGN.md measured
-    10/10 holds at 5 ms too)."""
+    """The plant's time step for trials (s); None keeps the scenario's (2 ms). The grasps
+    hold at both; 5 ms runs faster (``benchmarks/bench_trial.py`` compares them)."""
     oracle_targets: GraspTargets | None = None
     """For ``method="oracle"``: given targets (e.g. a demonstration's) take the grasp-point
     generator's place, to measure the controller and physics alone."""
