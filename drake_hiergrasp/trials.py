@@ -102,6 +102,8 @@ class TrialConfig:
 
 
 def trial_scenario(config: TrialConfig) -> Scenario:
+    """The scenario of a trial: ``config.scenario`` with the one object at its pose and the
+    trial's plant time step."""
     base = load_scenario(config.scenario)
     pose = config.pose or PlacedObject(name=config.object_name)
     pose = dataclasses.replace(pose, name=config.object_name)
