@@ -32,6 +32,7 @@ from pydrake.systems.primitives import ConstantValueSource
 
 from drake_hiergrasp.control.sequencer import GraspTargets
 from drake_hiergrasp.features.model_io import ModelFileError, load_model
+from drake_hiergrasp.perception.backbones import make_backbone
 from drake_hiergrasp.robot.kinematics import hand_tips_in_hand_frame
 from drake_hiergrasp.robot.r2 import HAND_FRAME
 from drake_hiergrasp.systems import (
@@ -82,8 +83,6 @@ class GeneratorInputs:
     def backbone(self) -> Backbone:
         """The CNN the model was trained with (given, or made from the model's name)."""
         if self._backbone is None:
-            from drake_hiergrasp.perception.backbones import make_backbone
-
             m = self.model
             self._backbone = make_backbone(m.backbone, roles=tuple(m.roles))
         return self._backbone
