@@ -22,8 +22,10 @@ import numpy as np
 import torch
 
 from drake_hiergrasp.dataset.store import GraspDataset
-from drake_hiergrasp.features.learning import EFFECTORS, FeatureConfig, FeatureLearner, predict
+from drake_hiergrasp.features.learning import FeatureLearner
+from drake_hiergrasp.features.model import EFFECTORS, FeatureConfig
 from drake_hiergrasp.features.parallel import default_workers, one_torch_thread
+from drake_hiergrasp.features.prediction import predict
 from drake_hiergrasp.features.tracing import Tracer, reference_trace
 from drake_hiergrasp.perception.backbones import make_backbone
 from drake_hiergrasp.perception.masked_cnn import perceive

@@ -356,7 +356,8 @@ def train(
     from tqdm import tqdm
 
     from drake_hiergrasp.dataset.store import GraspDataset
-    from drake_hiergrasp.features.learning import FeatureConfig, FeatureLearner
+    from drake_hiergrasp.features.learning import FeatureLearner
+    from drake_hiergrasp.features.model import FeatureConfig
     from drake_hiergrasp.features.model_io import save_model
     from drake_hiergrasp.perception.backbones import make_backbone
 

@@ -45,6 +45,11 @@ class DatasetError(InputFileError):
     """A dataset file is unusable."""
 
 
+class DemoError(DatasetError):
+    """A demonstration folder (``dataset.demos``) is unusable; the message names the file
+    and field."""
+
+
 class ModelFileError(InputFileError):
     """A model file cannot be used."""
 
@@ -55,6 +60,11 @@ class SceneError(HiergraspError):
 
 class LearningError(HiergraspError):
     """Learning or prediction cannot proceed; the message says why."""
+
+
+class NoGraspError(LearningError):
+    """Prediction ran but found no grasp it can stand by (too few features fired, or the
+    grasp points fail the geometric checks); the message says why."""
 
 
 class BackboneError(HiergraspError):

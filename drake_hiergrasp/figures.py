@@ -21,7 +21,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from drake_hiergrasp.dataset.inspect import POINT_COLORS, draw_points, project  # noqa: E402
-from drake_hiergrasp.features.learning import GraspModel, GraspPrediction  # noqa: E402
+from drake_hiergrasp.features.model import GraspModel, GraspPrediction  # noqa: E402
 from drake_hiergrasp.features.tracing import Tracer  # noqa: E402
 
 

@@ -10,14 +10,11 @@ import numpy as np
 from tqdm import tqdm
 
 from drake_hiergrasp.dataset.store import GraspDataset
-from drake_hiergrasp.features.learning import (
-    FeatureConfig,
-    FeatureLearner,
-    GraspModel,
-    LearningError,
-    predict,
-)
+from drake_hiergrasp.errors import LearningError
+from drake_hiergrasp.features.learning import FeatureLearner
+from drake_hiergrasp.features.model import FeatureConfig, GraspModel
 from drake_hiergrasp.features.model_io import load_model, save_model
+from drake_hiergrasp.features.prediction import predict
 from drake_hiergrasp.features.tracing import Tracer
 from drake_hiergrasp.figures import (
     clutter_comparison,

@@ -27,14 +27,9 @@ from pydrake.systems.framework import LeafSystem
 from pydrake.systems.sensors import CameraInfo, ImageDepth32F, ImageRgba8U
 
 from drake_hiergrasp.control.grasp_controller import GraspTargets
-from drake_hiergrasp.features.learning import (
-    GraspModel,
-    LearningError,
-    Vote,
-    grasp_frame,
-    grasp_points,
-    locate_votes,
-)
+from drake_hiergrasp.errors import LearningError
+from drake_hiergrasp.features.model import GraspModel, Vote, grasp_frame
+from drake_hiergrasp.features.prediction import grasp_points, locate_votes
 from drake_hiergrasp.features.tracing import Tracer
 from drake_hiergrasp.perception.backbones import Backbone
 from drake_hiergrasp.perception.masked_cnn import Perception, PerceptionConfig, perceive

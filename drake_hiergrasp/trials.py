@@ -42,7 +42,7 @@ from drake_hiergrasp.control.grasp_controller import (
     controller_for,
 )
 from drake_hiergrasp.control.position import add_gravity_compensation
-from drake_hiergrasp.features.learning import GraspModel
+from drake_hiergrasp.features.model import GraspModel
 from drake_hiergrasp.features.model_io import ModelFileError, load_model
 from drake_hiergrasp.judging import (  # TrialResult and judge: callers import them here too
     SAMPLE_PERIOD,

@@ -12,7 +12,7 @@ import torch
 
 from drake_hiergrasp.dataset.store import GraspDataset
 from drake_hiergrasp.features.evaluation import Evaluator
-from drake_hiergrasp.features.learning import FeatureConfig
+from drake_hiergrasp.features.model import FeatureConfig
 from drake_hiergrasp.perception.backbones import make_backbone
 
 RESULTS = Path(__file__).resolve().parent / "results"

@@ -17,7 +17,8 @@ import numpy as np
 sys.path.insert(0, __file__.rsplit("/", 1)[0])
 from _common import evaluator, parser, write  # noqa: E402
 
-from drake_hiergrasp.features.learning import EFFECTORS, METHODS  # noqa: E402
+from drake_hiergrasp.features.learning import METHODS  # noqa: E402
+from drake_hiergrasp.features.model import EFFECTORS  # noqa: E402
 
 PAPER_CV_CM = {
     "hier-feat": 1.719,

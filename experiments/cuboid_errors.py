@@ -20,7 +20,8 @@ sys.path.insert(0, __file__.rsplit("/", 1)[0])
 from _common import evaluator, parser, write  # noqa: E402
 
 from drake_hiergrasp.dataset.demonstration import grasp_targets  # noqa: E402
-from drake_hiergrasp.features.learning import EFFECTORS, predict  # noqa: E402
+from drake_hiergrasp.features.model import EFFECTORS  # noqa: E402
+from drake_hiergrasp.features.prediction import predict  # noqa: E402
 from drake_hiergrasp.scene.objects import load_object_set  # noqa: E402
 
 FIELD = {"hand_frame": "p_CH", "thumb_tip": "p_CT", "index_tip": "p_CI"}

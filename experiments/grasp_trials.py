@@ -56,7 +56,8 @@ def validation_poses(path: Path) -> Path:
 def trained_model(dataset: str, grasp_type: str, models_dir: Path, backbone):
     """The hier-feat model of ``grasp_type`` from all training records (cached)."""
     from drake_hiergrasp.dataset.store import GraspDataset
-    from drake_hiergrasp.features.learning import FeatureConfig, FeatureLearner
+    from drake_hiergrasp.features.learning import FeatureLearner
+    from drake_hiergrasp.features.model import FeatureConfig
     from drake_hiergrasp.features.model_io import load_model, save_model
 
     path = models_dir / f"{grasp_type}.npz"

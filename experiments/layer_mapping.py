@@ -17,7 +17,7 @@ from _common import parser, write  # noqa: E402
 
 from drake_hiergrasp.dataset.store import GraspDataset  # noqa: E402
 from drake_hiergrasp.features.evaluation import Evaluator  # noqa: E402
-from drake_hiergrasp.features.learning import EFFECTORS, FeatureConfig  # noqa: E402
+from drake_hiergrasp.features.model import EFFECTORS, FeatureConfig  # noqa: E402
 from drake_hiergrasp.perception.backbones import make_backbone  # noqa: E402
 
 MAPPINGS = [

@@ -78,7 +78,8 @@ def main() -> None:
     import torch
 
     from drake_hiergrasp.dataset.store import GraspDataset
-    from drake_hiergrasp.features.learning import FeatureConfig, FeatureLearner
+    from drake_hiergrasp.features.learning import FeatureLearner
+    from drake_hiergrasp.features.model import FeatureConfig
     from drake_hiergrasp.features.model_io import load_model
     from drake_hiergrasp.perception.backbones import make_backbone
 

@@ -61,7 +61,8 @@ def main() -> None:
 
     from drake_hiergrasp.dataset.generate import generate
     from drake_hiergrasp.dataset.store import GraspDataset
-    from drake_hiergrasp.features.learning import FeatureConfig, FeatureLearner
+    from drake_hiergrasp.features.learning import FeatureLearner
+    from drake_hiergrasp.features.model import FeatureConfig
     from drake_hiergrasp.perception.backbones import make_backbone
 
     commit = _commit()  # the code this run imports, whatever is committed meanwhile

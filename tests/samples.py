@@ -108,7 +108,7 @@ def write_frame_files(folder: Path) -> dict[str, Path]:
 
 def model():
     """A small synthetic hier-feat ``GraspModel`` (squeezenet1_1 roles, 3 demonstrations)."""
-    from drake_hiergrasp.features.learning import (
+    from drake_hiergrasp.features.model import (
         EFFECTORS,
         EffectorModel,
         FeatureConfig,

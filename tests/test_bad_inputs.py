@@ -29,7 +29,7 @@ from drake_hiergrasp.sensing.files import load_frame, read_depth, read_intrinsic
 
 def test_old_names_are_the_projects_error_types():
     from drake_hiergrasp.dataset.store import DatasetError as D
-    from drake_hiergrasp.features.learning import LearningError
+    from drake_hiergrasp.errors import LearningError
     from drake_hiergrasp.features.model_io import ModelFileError as M
     from drake_hiergrasp.perception.backbones import BackboneError
     from drake_hiergrasp.scene.objects import SceneError as S

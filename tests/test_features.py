@@ -6,17 +6,12 @@ import pytest
 import torch
 
 from drake_hiergrasp.dataset.store import GraspDataset
-from drake_hiergrasp.features.learning import (
-    EFFECTORS,
-    METHODS,
-    FeatureConfig,
-    FeatureLearner,
-    LearningError,
-    _log_score,
-    predict,
-)
+from drake_hiergrasp.errors import LearningError
+from drake_hiergrasp.features.learning import METHODS, FeatureLearner, _log_score
+from drake_hiergrasp.features.model import EFFECTORS, FeatureConfig
 from drake_hiergrasp.features.model_io import ModelFileError, load_model, save_model
 from drake_hiergrasp.features.parallel import one_torch_thread
+from drake_hiergrasp.features.prediction import predict
 from drake_hiergrasp.features.tracing import Tracer, perceive_and_trace, reference_trace
 from drake_hiergrasp.features.windowed import WindowedBackprop
 from drake_hiergrasp.perception.masked_cnn import perceive

@@ -14,7 +14,7 @@ from drake_hiergrasp.control.grasp_controller import (
     SequencedGraspController,
     controller_for,
 )
-from drake_hiergrasp.features.learning import grasp_frame
+from drake_hiergrasp.features.model import grasp_frame
 from drake_hiergrasp.robot.r2 import HAND_FRAME, HAND_JOINTS
 from drake_hiergrasp.sensing.rgbd import RgbdFrame
 from drake_hiergrasp.systems import (

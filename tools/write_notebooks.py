@@ -29,7 +29,8 @@ import torch
 
 from drake_hiergrasp.dataset.generate import generate, small_config
 from drake_hiergrasp.dataset.store import GraspDataset
-from drake_hiergrasp.features.learning import FeatureLearner, predict
+from drake_hiergrasp.features.learning import FeatureLearner
+from drake_hiergrasp.features.prediction import predict
 from drake_hiergrasp.features.tracing import Tracer
 from drake_hiergrasp.figures import feature_tree, location_maps, prediction_image
 from drake_hiergrasp.perception.backbones import make_backbone

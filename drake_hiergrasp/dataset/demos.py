@@ -33,7 +33,8 @@ import cv2
 import numpy as np
 from pydrake.math import RigidTransform, RotationMatrix
 
-from drake_hiergrasp.dataset.store import DatasetError, DatasetWriter, GraspRecord
+from drake_hiergrasp.dataset.store import DatasetWriter, GraspRecord
+from drake_hiergrasp.errors import DemoError
 from drake_hiergrasp.perception.segmentation import segment_object
 from drake_hiergrasp.robot.r2 import HAND_FRAME, INDEX_TIP, THUMB_TIP
 from drake_hiergrasp.sensing.files import load_frame
@@ -44,10 +45,6 @@ PLACEMENTS = ((0.58, 0.20, 0.0), (0.55, 0.12, 20.0), (0.60, 0.28, -20.0), (0.50,
 """Where the demonstration is put in front of the simulated R2 to solve its hand: world x,
 y (m) and a turn of the whole view about the vertical (deg), tried in turn until R2's
 inverse kinematics reaches the grasp."""
-
-
-class DemoError(DatasetError):
-    """A demonstration folder is unusable; the message names the file and field."""
 
 
 @dataclass

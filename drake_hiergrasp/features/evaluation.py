@@ -14,14 +14,10 @@ import numpy as np
 from tqdm import tqdm
 
 from drake_hiergrasp.dataset.store import GraspDataset
-from drake_hiergrasp.features.learning import (
-    EFFECTORS,
-    FeatureConfig,
-    FeatureLearner,
-    LearningError,
-    grasp_frame,
-    predict,
-)
+from drake_hiergrasp.errors import LearningError
+from drake_hiergrasp.features.learning import FeatureLearner
+from drake_hiergrasp.features.model import EFFECTORS, FeatureConfig, grasp_frame
+from drake_hiergrasp.features.prediction import predict
 from drake_hiergrasp.perception.backbones import Backbone
 from drake_hiergrasp.perception.masked_cnn import PerceptionConfig
 

@@ -25,9 +25,9 @@ import numpy as np
 
 from drake_hiergrasp import __version__
 from drake_hiergrasp.errors import RIGID_TOL, ModelFileError, check_rigid, is_finite_number
-from drake_hiergrasp.features.learning import (
+from drake_hiergrasp.features.learning import STRATEGIES
+from drake_hiergrasp.features.model import (
     EFFECTORS,
-    METHODS,
     EffectorModel,
     FeatureConfig,
     GraspModel,
@@ -316,7 +316,8 @@ def _model_from(path: Path, meta: dict, arrays: dict, backbone: str | None) -> G
     for k, r in enumerate(roles):
         c.str_(r, f"roles[{k}]", channels)
     n_role = {3: channels[roles[0]], 4: channels[roles[1]], 5: channels[roles[2]]}
-    method = c.str_(c.get(meta, "method", "method"), "method", METHODS)
+    # Any registered learning strategy's models load; it says how their features vote.
+    method = c.str_(c.get(meta, "method", "method"), "method", STRATEGIES)
     object_type = c.str_(c.get(meta, "object_type", "object_type"), "object_type", OBJECT_TYPES)
     config = c.dataclass_(FeatureConfig, c.get(meta, "config", "config"), "config")
     if config.locate_at != "image" and config.locate_at not in channels:
@@ -424,6 +425,7 @@ def _model_from(path: Path, meta: dict, arrays: dict, backbone: str | None) -> G
         perception=perception,
         posture=posture,
         conv5_reference=_reference(meta.get("conv5_reference"), len(conv5), path),
+        voting=STRATEGIES[method].voting,
     )
 
 

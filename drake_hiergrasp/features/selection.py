@@ -15,15 +15,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from drake_hiergrasp.errors import LearningError, NoGraspError
 from drake_hiergrasp.features import parallel
-from drake_hiergrasp.features.learning import (
-    GraspModel,
-    GraspPrediction,
-    LearningError,
-    NoGraspError,
-    conv5_score,
-    predict,
-)
+from drake_hiergrasp.features.model import GraspModel, GraspPrediction
+from drake_hiergrasp.features.prediction import conv5_score, predict
 from drake_hiergrasp.features.tracing import Tracer, perceive_and_trace
 from drake_hiergrasp.perception.backbones import Backbone
 from drake_hiergrasp.perception.masked_cnn import working_frame

@@ -236,6 +236,11 @@ class Tracer:
         p_C, uv = self._img[key]
         return Located(value, unit, p_C, uv)
 
+    def remember(self, entries: dict) -> None:
+        """Adds memo entries that ``prefetch`` returned on a copy of this tracer (in a
+        worker process), so they need not be located again here."""
+        self._img.update(entries)
+
     def release(self) -> None:
         """Drops the kept forward pass (memory); results stay memoised."""
         self._graph = None
