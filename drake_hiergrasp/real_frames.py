@@ -26,12 +26,13 @@ import numpy as np
 from pydrake.math import RigidTransform, RotationMatrix
 
 from drake_hiergrasp.dataset.demonstration import grasp_targets
+from drake_hiergrasp.errors import FrameError
 from drake_hiergrasp.features.plausibility import Plausibility, plausibility
 from drake_hiergrasp.features.selection import grasp_in_scene
-from drake_hiergrasp.perception.segmentation import Target
+from drake_hiergrasp.perception.segmentation import Target, segment_object
 from drake_hiergrasp.scene.objects import ObjectSpec
 from drake_hiergrasp.sensing.files import load_frame
-from drake_hiergrasp.sensing.rgbd import FrameError, RgbdFrame
+from drake_hiergrasp.sensing.frame import RgbdFrame
 
 GRASP_TYPES = ("cuboid", "cylinder")
 
@@ -251,8 +252,6 @@ def write_pose_demos(targets: list[RealTarget], root: Path, out: Path) -> list[P
     box or cylinder (its axis the model axis nearest the table's normal). For a temporary
     folder: the frames' licences forbid copying them into the repository."""
     import shutil
-
-    from drake_hiergrasp.perception.segmentation import segment_object
 
     out.mkdir(parents=True, exist_ok=True)
     folders = []

@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from drake_hiergrasp.dataset.generate import _with_object_sets, demo_config, generate
 from drake_hiergrasp.dataset.store import GraspDataset
 from drake_hiergrasp.errors import LearningError
 from drake_hiergrasp.features.learning import FeatureLearner
@@ -24,6 +25,9 @@ from drake_hiergrasp.figures import (
 )
 from drake_hiergrasp.perception.backbones import Backbone, make_backbone
 from drake_hiergrasp.perception.masked_cnn import perceive
+from drake_hiergrasp.scene.objects import load_object_set
+from drake_hiergrasp.scene.scenario import load_scenario
+from drake_hiergrasp.trials import TrialConfig, placed_object, run_trial
 
 GRASP_TYPES = ("cylinder", "cuboid")
 
@@ -117,11 +121,6 @@ def run_demo(out: Path, dataset_path: Path, echo=print) -> dict:
     (``DatasetConfig.object_textures``), so the models see in the simulated trial the kind
     of appearance they learned from."""
     import torch
-
-    from drake_hiergrasp.dataset.generate import _with_object_sets, demo_config, generate
-    from drake_hiergrasp.scene.objects import load_object_set
-    from drake_hiergrasp.scene.scenario import load_scenario
-    from drake_hiergrasp.trials import TrialConfig, placed_object, run_trial
 
     torch.set_num_threads(2)
     t0 = time.perf_counter()

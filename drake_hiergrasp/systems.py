@@ -27,13 +27,13 @@ from pydrake.systems.framework import LeafSystem
 from pydrake.systems.sensors import CameraInfo, ImageDepth32F, ImageRgba8U
 
 from drake_hiergrasp.control.grasp_controller import GraspTargets
-from drake_hiergrasp.errors import LearningError
+from drake_hiergrasp.errors import FrameError, LearningError
 from drake_hiergrasp.features.model import GraspModel, Vote, grasp_frame
 from drake_hiergrasp.features.prediction import grasp_points, locate_votes
 from drake_hiergrasp.features.tracing import Tracer
 from drake_hiergrasp.perception.backbones import Backbone
 from drake_hiergrasp.perception.masked_cnn import Perception, PerceptionConfig, perceive
-from drake_hiergrasp.sensing.rgbd import FrameError, RgbdFrame
+from drake_hiergrasp.sensing.frame import RgbdFrame
 
 
 @dataclass

@@ -27,7 +27,7 @@ def K_matrix() -> np.ndarray:
 def record(i: int = 0):
     """A synthetic ``GraspRecord`` of an H x W frame."""
     from drake_hiergrasp.dataset.store import GraspRecord
-    from drake_hiergrasp.sensing.rgbd import RgbdFrame
+    from drake_hiergrasp.sensing.frame import RgbdFrame
 
     rng = np.random.default_rng(i)
     depth = rng.uniform(0.5, 1.0, (H, W)).astype(np.float32)

@@ -7,7 +7,6 @@ import numpy as np
 import pytest
 from pydrake.math import RigidTransform
 
-from drake_hiergrasp.dataset.demonstration import PALM_CENTER_H
 from drake_hiergrasp.dataset.generate import (
     DatasetConfig,
     DatasetGenerator,
@@ -21,6 +20,7 @@ from drake_hiergrasp.dataset.store import (
     GraspDataset,
     seal_dataset,
 )
+from drake_hiergrasp.robot.joints import PALM_CENTER_H
 from drake_hiergrasp.robot.r2 import HAND_FRAME, R2Config, add_r2
 
 

@@ -9,10 +9,11 @@ import pytest
 import torch
 
 from drake_hiergrasp.dataset.store import GraspDataset
+from drake_hiergrasp.errors import FrameError
 from drake_hiergrasp.perception.backbones import BackboneError, load_numpy_pickle
 from drake_hiergrasp.perception.masked_cnn import perceive
 from drake_hiergrasp.perception.segmentation import segment_object
-from drake_hiergrasp.sensing.rgbd import FrameError, RgbdFrame
+from drake_hiergrasp.sensing.frame import RgbdFrame
 
 REAL = Path(__file__).resolve().parents[2] / "shared" / "real_rgbd"
 

@@ -159,7 +159,7 @@ def test_working_frame_keeps_the_geometry():
     from pydrake.math import RigidTransform
 
     from drake_hiergrasp.perception.masked_cnn import working_frame
-    from drake_hiergrasp.sensing.rgbd import RgbdFrame
+    from drake_hiergrasp.sensing.frame import RgbdFrame
 
     K = np.array([[912.7, 0, 649.0], [0, 912.7, 363.3], [0, 0, 1]])
     color = np.zeros((720, 1280, 3), np.uint8)

@@ -111,7 +111,7 @@ def test_records_with_and_without_realism():
         plan_jobs,
         without_realism,
     )
-    from drake_hiergrasp.sensing.rgbd import intrinsics_matrix
+    from drake_hiergrasp.scene.camera import intrinsics_matrix
 
     config = DatasetConfig(
         seed=5,

@@ -4,10 +4,11 @@ import numpy as np
 import open3d as o3d
 import pytest
 
+from drake_hiergrasp.errors import FrameError
 from drake_hiergrasp.scene.build import build_scene
 from drake_hiergrasp.scene.objects import SceneError, load_object_set
 from drake_hiergrasp.scene.scenario import PlacedObject, load_scenario
-from drake_hiergrasp.sensing.rgbd import FrameError, RgbdFrame, point_cloud
+from drake_hiergrasp.sensing.frame import RgbdFrame, point_cloud
 
 
 def test_object_sets_load_with_paper_names():

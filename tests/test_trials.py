@@ -16,7 +16,7 @@ from drake_hiergrasp.control.grasp_controller import (
 )
 from drake_hiergrasp.features.model import grasp_frame
 from drake_hiergrasp.robot.r2 import HAND_FRAME, HAND_JOINTS
-from drake_hiergrasp.sensing.rgbd import RgbdFrame
+from drake_hiergrasp.sensing.frame import RgbdFrame
 from drake_hiergrasp.systems import (
     GraspPointGenerator,
     HierarchicalFeatureLocator,

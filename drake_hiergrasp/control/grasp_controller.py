@@ -29,9 +29,8 @@ from drake_hiergrasp.control.sequencer import (
     SequencerState,
 )
 from drake_hiergrasp.control.sequencer import approach_direction as _approach_direction
-from drake_hiergrasp.dataset.demonstration import PALM_CENTER_H
 from drake_hiergrasp.robot.kinematics import R2Kinematics, rotation_error
-from drake_hiergrasp.robot.r2 import actuator_joint_names
+from drake_hiergrasp.robot.r2 import PALM_CENTER_H, actuator_joint_names
 from drake_hiergrasp.scene.contacts import contact_force_between
 
 __all__ = [

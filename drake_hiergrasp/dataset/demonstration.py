@@ -26,12 +26,10 @@ from drake_hiergrasp.robot.r2 import (
     ARM_READY_POSE,
     HAND_FRAME,
     INDEX_TIP,
+    PALM_CENTER_H,
     THUMB_TIP,
 )
 from drake_hiergrasp.scene.objects import ObjectSpec
-
-PALM_CENTER_H = np.array([0.07, 0.0, -0.01])
-"""The centre of R2's palm surface in the hand frame H (m)."""
 
 
 @dataclass

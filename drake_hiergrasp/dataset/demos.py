@@ -24,6 +24,7 @@ A demonstration is a folder::
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 from dataclasses import dataclass
@@ -33,12 +34,21 @@ import cv2
 import numpy as np
 from pydrake.math import RigidTransform, RotationMatrix
 
+from drake_hiergrasp.dataset.demonstration import DemonstrationSolver, GraspTargets, grasp_targets
+from drake_hiergrasp.dataset.generate import (
+    _with_object_sets,
+    hand_frames_in_camera,
+    r2_joint_positions,
+)
 from drake_hiergrasp.dataset.store import DatasetWriter, GraspRecord
 from drake_hiergrasp.errors import DemoError
 from drake_hiergrasp.perception.segmentation import segment_object
 from drake_hiergrasp.robot.r2 import HAND_FRAME, INDEX_TIP, THUMB_TIP
+from drake_hiergrasp.scene.build import _UPRIGHT_ROTATIONS, build_scene
+from drake_hiergrasp.scene.objects import ObjectSpec
+from drake_hiergrasp.scene.scenario import PlacedObject, load_scenario
 from drake_hiergrasp.sensing.files import load_frame
-from drake_hiergrasp.sensing.rgbd import RgbdFrame
+from drake_hiergrasp.sensing.frame import RgbdFrame
 
 GRASP_TYPES = ("cuboid", "cylinder")
 PLACEMENTS = ((0.58, 0.20, 0.0), (0.55, 0.12, 20.0), (0.60, 0.28, -20.0), (0.50, 0.20, 35.0))
@@ -130,8 +140,6 @@ def read_demo(folder: str | Path) -> RealDemo:
 
 def _resting(R_TO: np.ndarray, shape: str) -> tuple[str, float]:
     """The axis-aligned resting pose nearest ``R_TO``: (upright axis, yaw deg)."""
-    from drake_hiergrasp.scene.build import _UPRIGHT_ROTATIONS
-
     up = R_TO.T @ np.array([0.0, 0.0, 1.0])  # table up in the object frame
     if shape == "cylinder":
         names = ["+z", "-z"]
@@ -149,8 +157,6 @@ def _resting(R_TO: np.ndarray, shape: str) -> tuple[str, float]:
 def _points_targets(p_W: dict[str, np.ndarray], grasp_type: str):
     """Grasp targets for given tips: each tip's outward normal points away from the other
     tip, the hand comes from the side of the demonstrated hand frame."""
-    from drake_hiergrasp.dataset.demonstration import GraspTargets
-
     p_T, p_I, p_H = p_W["thumb_tip"], p_W["index_tip"], p_W["hand_frame"]
     n_T = (p_T - p_I) / max(np.linalg.norm(p_T - p_I), 1e-6)
     side = p_H - (p_T + p_I) / 2
@@ -175,14 +181,6 @@ def _record(demo: RealDemo, index: int, rule=None) -> GraspRecord:
 
 
 def _solve(demo: RealDemo, plane_C: np.ndarray, index: int, xy, turn_deg: float, rule, seed: int):
-    import dataclasses
-
-    from drake_hiergrasp.dataset.demonstration import DemonstrationSolver, grasp_targets
-    from drake_hiergrasp.dataset.generate import _with_object_sets
-    from drake_hiergrasp.scene.build import build_scene
-    from drake_hiergrasp.scene.objects import ObjectSpec
-    from drake_hiergrasp.scene.scenario import PlacedObject, load_scenario
-
     n, d = plane_C[:3], plane_C[3]
     # The table frame T in the camera: z up the table, x the view along it (the world of
     # the simulated R2, whose head camera looks along +x), turned by turn_deg.
@@ -224,8 +222,6 @@ def _solve(demo: RealDemo, plane_C: np.ndarray, index: int, xy, turn_deg: float,
 
 
 def _finish(demo: RealDemo, index: int, scene, context, X_WC, X_WO, solution) -> GraspRecord:
-    from drake_hiergrasp.dataset.generate import hand_frames_in_camera, r2_joint_positions
-
     plant = scene.plant
     pc = plant.GetMyMutableContextFromRoot(context)
     plant.SetPositions(pc, solution.q)

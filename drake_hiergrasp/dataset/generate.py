@@ -40,6 +40,8 @@ from drake_hiergrasp.dataset.realism import (
     sample_room,
 )
 from drake_hiergrasp.dataset.store import DatasetWriter, GraspRecord
+from drake_hiergrasp.errors import FrameError
+from drake_hiergrasp.paths import cache_dir
 from drake_hiergrasp.robot.r2 import HAND_FRAME, INDEX_TIP, THUMB_TIP
 from drake_hiergrasp.scene.build import (
     boxes_overlap,
@@ -52,7 +54,8 @@ from drake_hiergrasp.scene.objects import SceneError, load_object_set
 from drake_hiergrasp.scene.scenario import PlacedObject, Scenario, load_scenario
 from drake_hiergrasp.scene.textures import STYLES
 from drake_hiergrasp.sensing.depth_noise import DepthNoiseConfig, apply_depth_noise
-from drake_hiergrasp.sensing.rgbd import FrameError, RgbdFrame, add_rgbd_sensor, read_frame
+from drake_hiergrasp.sensing.frame import RgbdFrame
+from drake_hiergrasp.sensing.rgbd import add_rgbd_sensor, read_frame
 
 SPLITS = ("single", "clutter", "novel")
 MIN_OBJECT_PIXELS = 400
@@ -493,8 +496,6 @@ def _with_object_sets(scenario: Scenario, *sets, texture_style: str = "") -> Sce
     """A scenario whose object set is the union of ``sets`` (written to a cache file), with
     every object's texture style set to ``texture_style`` when it is given."""
     import yaml
-
-    from drake_hiergrasp.paths import cache_dir
 
     merged = {}
     for s in sets:

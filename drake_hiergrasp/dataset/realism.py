@@ -28,6 +28,7 @@ from pydrake.geometry import Role
 from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.systems.sensors import CameraConfig
 
+from drake_hiergrasp.scene.appearance import TABLE_KINDS
 from drake_hiergrasp.scene.scenario import RoomConfig
 from drake_hiergrasp.sensing.views import look_at
 
@@ -140,8 +141,6 @@ def sample_background(rng: np.random.Generator) -> list[float]:
 
 def sample_room(rng: np.random.Generator, ranges: AppearanceRanges, variants: int) -> RoomConfig:
     """A floor (any table texture kind) and maybe a wall (photo or plain)."""
-    from drake_hiergrasp.scene.appearance import TABLE_KINDS
-
     room = RoomConfig(
         floor=TABLE_KINDS[int(rng.integers(len(TABLE_KINDS)))],
         floor_seed=int(rng.integers(variants)),

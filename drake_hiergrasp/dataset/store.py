@@ -51,7 +51,7 @@ from pydrake.math import RigidTransform
 
 from drake_hiergrasp import __version__
 from drake_hiergrasp.errors import DatasetError, check_intrinsics, check_rigid
-from drake_hiergrasp.sensing.rgbd import RgbdFrame
+from drake_hiergrasp.sensing.frame import RgbdFrame
 
 FORMAT = "drake_hiergrasp.r2_grasp_dataset"
 SCHEMA_VERSION = 2

@@ -22,6 +22,7 @@ import numpy as np
 from drake_hiergrasp.errors import LearningError
 from drake_hiergrasp.perception.backbones import Backbone
 from drake_hiergrasp.perception.masked_cnn import Perception, PerceptionConfig
+from drake_hiergrasp.robot.joints import HAND_FRAME, HAND_JOINTS
 
 EFFECTORS = ("hand_frame", "thumb_tip", "index_tip")
 # Which layer's features each end effector is associated with (paper Section IV-B).
@@ -156,8 +157,6 @@ def mean_rotation(Rs: Sequence[np.ndarray]) -> np.ndarray:
 
 def hand_posture(records: Sequence, R_CT: Sequence[np.ndarray]) -> HandPosture | None:
     """The mean demonstrated hand (None when the records carry no R2 hand pose)."""
-    from drake_hiergrasp.robot.r2 import HAND_FRAME, HAND_JOINTS
-
     R_GH, q, p_GH = [], [], []
     for r, R in zip(records, R_CT):
         if HAND_FRAME not in r.X_CF or not set(HAND_JOINTS) <= set(r.joint_names):

@@ -35,7 +35,7 @@ from drake_hiergrasp.features.model import (
 )
 from drake_hiergrasp.perception.masked_cnn import CropConfig, PerceptionConfig
 from drake_hiergrasp.perception.segmentation import SegmentationConfig
-from drake_hiergrasp.robot.r2 import HAND_JOINTS
+from drake_hiergrasp.robot.joints import HAND_JOINTS
 
 MODEL_FORMAT = "drake_hiergrasp.grasp_model"
 MODEL_VERSION = 1

@@ -28,7 +28,7 @@ from drake_hiergrasp.features.plausibility import SanityConfig, object_points, s
 from drake_hiergrasp.features.tracing import Tracer, perceive_and_trace
 from drake_hiergrasp.perception.backbones import Backbone
 from drake_hiergrasp.perception.masked_cnn import Perception
-from drake_hiergrasp.sensing.rgbd import RgbdFrame
+from drake_hiergrasp.sensing.frame import RgbdFrame
 
 
 @dataclass(frozen=True)

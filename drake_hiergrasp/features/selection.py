@@ -23,7 +23,7 @@ from drake_hiergrasp.features.tracing import Tracer, perceive_and_trace
 from drake_hiergrasp.perception.backbones import Backbone
 from drake_hiergrasp.perception.masked_cnn import working_frame
 from drake_hiergrasp.perception.segmentation import Segmentation, Target, segment_object
-from drake_hiergrasp.sensing.rgbd import RgbdFrame
+from drake_hiergrasp.sensing.frame import RgbdFrame
 
 
 @dataclass

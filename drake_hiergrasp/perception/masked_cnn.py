@@ -20,7 +20,7 @@ from drake_hiergrasp.perception.segmentation import (
     SegmentationConfig,
     segment_object,
 )
-from drake_hiergrasp.sensing.rgbd import RgbdFrame
+from drake_hiergrasp.sensing.frame import RgbdFrame
 
 
 @dataclass

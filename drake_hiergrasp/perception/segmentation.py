@@ -23,7 +23,8 @@ import cv2
 import numpy as np
 import open3d as o3d
 
-from drake_hiergrasp.sensing.rgbd import FrameError, RgbdFrame, point_cloud
+from drake_hiergrasp.errors import FrameError
+from drake_hiergrasp.sensing.frame import RgbdFrame, point_cloud
 
 
 @dataclass

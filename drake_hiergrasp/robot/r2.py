@@ -18,25 +18,25 @@ from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import JointActuatorIndex, ModelInstanceIndex
 
+from drake_hiergrasp.errors import SceneError
 from drake_hiergrasp.paths import MODELS_DIR
-from drake_hiergrasp.robot.joints import ARM_JOINTS, COUPLED_JOINTS, HAND_JOINTS
+from drake_hiergrasp.robot.joints import (  # noqa: F401 (re-exported: callers import them here)
+    ARM_JOINTS,
+    CAMERA_FRAME,
+    COUPLED_JOINTS,
+    FINGERTIPS,
+    HAND_FRAME,
+    HAND_JOINTS,
+    INDEX_TIP,
+    PALM_CENTER_H,
+    THUMB_TIP,
+    WRIST_FRAME,
+)
 
 R2_URDF = MODELS_DIR / "r2" / "r2_left_arm_hand.urdf"
 
 NECK_JOINTS: tuple[str, ...] = ("r2_neck_joint0", "r2_neck_joint1", "r2_neck_joint2")
 
-HAND_FRAME = "left_palm"
-THUMB_TIP = "left_thumb_tip"
-INDEX_TIP = "left_index_tip"
-FINGERTIPS = (
-    "left_thumb_tip",
-    "left_index_tip",
-    "left_middle_tip",
-    "left_ring_tip",
-    "left_little_tip",
-)
-WRIST_FRAME = "left_wrist_yaw"
-CAMERA_FRAME = "asus_rgb_optical_frame"
 
 ARM_READY_POSE = np.array([0.87, -1.4, -1.83, -2.44, 1.4, 0.0, 0.0])
 """R2's "Left Arm Ready Pose" (its SRDF), radians."""
@@ -81,7 +81,7 @@ def add_r2(plant: MultibodyPlant, config: R2Config | None = None) -> R2Handles:
     """
     config = config or R2Config()
     if len(config.neck_deg) != 3:
-        raise ValueError(f"r2.neck_deg must have 3 angles in degrees, got {config.neck_deg}")
+        raise SceneError(f"r2.neck_deg must have 3 angles in degrees, got {config.neck_deg}")
     (model,) = Parser(plant).AddModelsFromString(r2_urdf_text(config.neck_deg), "urdf")
     return R2Handles(
         model=model,
@@ -105,7 +105,7 @@ def r2_urdf_text(neck_deg) -> str:
         lo, hi = float(limit.get("lower")), float(limit.get("upper"))
         q = np.radians(deg)
         if not lo - 1e-9 <= q <= hi + 1e-9:
-            raise ValueError(
+            raise SceneError(
                 f"r2.neck_deg: {name} = {deg} deg is outside its limits "
                 f"[{np.degrees(lo):.1f}, {np.degrees(hi):.1f}] deg"
             )
@@ -125,7 +125,7 @@ def r2_urdf_text(neck_deg) -> str:
 def set_default_r2_positions(plant: MultibodyPlant, r2: R2Handles, config: R2Config) -> None:
     """Sets the plant's default arm and hand angles from ``config``."""
     if len(config.arm_initial) != 7 or len(config.hand_initial) != 12:
-        raise ValueError("r2.arm_initial needs 7 angles and r2.hand_initial 12 (radians)")
+        raise SceneError("r2.arm_initial needs 7 angles and r2.hand_initial 12 (radians)")
     for joint, q in zip(
         r2.arm_joints + r2.hand_joints, list(config.arm_initial) + list(config.hand_initial)
     ):

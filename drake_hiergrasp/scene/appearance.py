@@ -16,7 +16,9 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from drake_hiergrasp.errors import SceneError
 from drake_hiergrasp.paths import cache_dir
+from drake_hiergrasp.scene.art import cache_key, label_face, save_png, wood_texture
 
 # Images bundled in scikit-image's package folder (skimage/data/*.png|jpg): loading them
 # needs no network. Colour and grey photographs for object faces; grey textures for tables.
@@ -126,8 +128,6 @@ def varied_face(
 ) -> np.ndarray:
     """One face (RGB uint8, h x w) of a package with varied content. kind: front, back,
     side or top (where the face is); the content may be a photo or any label kind."""
-    from drake_hiergrasp.scene.textures import _label_face
-
     if rng.uniform() < 0.5:
         name = FACE_PHOTOS[int(rng.integers(len(FACE_PHOTOS)))]
         img = recolour(rng, _crop(rng, photo(name), w, h), palette)
@@ -135,7 +135,7 @@ def varied_face(
     # Procedural, but not tied to the face: a lid may carry a brand band or stripes.
     kinds = {"front": ("front", "back"), "back": ("back", "side", "front")}
     label_kind = str(rng.choice(kinds.get(kind, ("front", "back", "side"))))
-    return _label_face(rng, palette, text if label_kind != "side" else "", w, h, label_kind)
+    return label_face(rng, palette, text if label_kind != "side" else "", w, h, label_kind)
 
 
 def _wood(rng: np.random.Generator, h: int, w: int) -> np.ndarray:
@@ -163,21 +163,19 @@ def table_texture(kind: str = "wood", seed: int = 0, tiles: int = 1) -> Path:
     (one colour with faint mottling). ``wood`` with seed 0 is the original light wood.
     ``tiles`` > 1: the texture repeated tiles x tiles times in a 1024 px image (for large
     surfaces such as floors and walls)."""
-    from drake_hiergrasp.scene.textures import _key, _save_png, wood_texture
-
     if kind not in TABLE_KINDS:
-        raise ValueError(f"table texture '{kind}' is unknown; use one of {TABLE_KINDS}")
+        raise SceneError(f"table texture '{kind}' is unknown; use one of {TABLE_KINDS}")
     if tiles > 1:
-        png = cache_dir("objects", _key("table", kind, seed, 1, tiles)) / f"table_{kind}.png"
+        png = cache_dir("objects", cache_key("table", kind, seed, 1, tiles)) / f"table_{kind}.png"
         if not png.exists():
             one = cv2.imread(str(table_texture(kind, seed)), cv2.IMREAD_COLOR)[:, :, ::-1]
             side = 1024 // tiles
             one = cv2.resize(one, (side, side), interpolation=cv2.INTER_AREA)
-            _save_png(np.ascontiguousarray(np.tile(one, (tiles, tiles, 1))), png)
+            save_png(np.ascontiguousarray(np.tile(one, (tiles, tiles, 1))), png)
         return png
     if kind == "wood" and seed == 0:
         return wood_texture(0)
-    png = cache_dir("objects", _key("table", kind, seed, 1)) / f"table_{kind}.png"
+    png = cache_dir("objects", cache_key("table", kind, seed, 1)) / f"table_{kind}.png"
     if png.exists():
         return png
     rng = np.random.default_rng([seed, TABLE_KINDS.index(kind)])
@@ -202,7 +200,7 @@ def table_texture(kind: str = "wood", seed: int = 0, tiles: int = 1) -> Path:
         mottle = cv2.GaussianBlur(rng.normal(0, 1, (h, w)).astype(np.float32), (0, 0), 8)
         mottle /= max(float(mottle.std()), 1e-6)
         img = np.clip(base * (1 + 0.04 * mottle[..., None]), 0, 255).astype(np.uint8)
-    _save_png(img, png)
+    save_png(img, png)
     return png
 
 

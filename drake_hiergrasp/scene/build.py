@@ -43,6 +43,7 @@ from drake_hiergrasp.robot.r2 import (
     set_default_r2_positions,
 )
 from drake_hiergrasp.scene.appearance import table_texture
+from drake_hiergrasp.scene.camera import check_camera_sees_table
 from drake_hiergrasp.scene.objects import ObjectSpec, SceneError, add_object, load_object_set
 from drake_hiergrasp.scene.scenario import (
     UPRIGHT_AXES,
@@ -312,8 +313,6 @@ def build_scene(
     exclude_robot_self_collisions(plant, scene_graph, r2)
     add_renderer(scene_graph, scenario)
     check_objects_do_not_intersect(scene)
-    from drake_hiergrasp.sensing.rgbd import check_camera_sees_table
-
     check_camera_sees_table(scene)
     return scene
 

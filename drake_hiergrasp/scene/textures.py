@@ -22,6 +22,9 @@ import numpy as np
 
 from drake_hiergrasp.errors import SceneError, check_name
 from drake_hiergrasp.paths import cache_dir
+from drake_hiergrasp.scene.appearance import varied_face
+from drake_hiergrasp.scene.art import cache_key, label_face, save_png
+from drake_hiergrasp.scene.art import wood_texture as wood_texture  # callers import it here
 
 CELL = 256  # pixels per atlas cell
 # Atlas layout (3 columns x 2 rows of CELL x CELL):
@@ -34,11 +37,9 @@ STYLES = ("varied", "labels")
 def _face_maker(style: str):
     """The function drawing one face for ``style``: (rng, palette, text, w, h, kind) -> RGB."""
     if style not in STYLES:
-        raise ValueError(f"texture style '{style}' is unknown; use one of {STYLES}")
+        raise SceneError(f"texture style '{style}' is unknown; use one of {STYLES}")
     if style == "labels":
-        return _label_face
-    from drake_hiergrasp.scene.appearance import varied_face
-
+        return label_face
     return varied_face
 
 
@@ -64,64 +65,6 @@ def _palette(rng: np.random.Generator, colors: list[list[float]] | None) -> list
     return base
 
 
-def _label_face(rng, palette, text: str, w: int, h: int, kind: str) -> np.ndarray:
-    """One face of a package (RGB uint8, h x w). kind: front, back, side, top."""
-    bg, c1, c2 = palette[0], palette[1], palette[2]
-    img = np.empty((h, w, 3), np.uint8)
-    img[:] = bg
-    font = cv2.FONT_HERSHEY_DUPLEX
-    if kind == "top":
-        cv2.circle(img, (w // 2, h // 2), int(0.35 * min(w, h)), c1, -1, cv2.LINE_AA)
-        cv2.circle(img, (w // 2, h // 2), int(0.22 * min(w, h)), c2, 6, cv2.LINE_AA)
-        return img
-    if kind == "side":
-        for _ in range(int(rng.integers(3, 6))):
-            y0 = int(rng.uniform(0.05, 0.9) * h)
-            cv2.rectangle(img, (0, y0), (w, y0 + int(rng.integers(6, 20))), c1, -1)
-        for i in range(8):  # small print
-            y = int(h * (0.15 + 0.09 * i))
-            cv2.line(img, (int(0.1 * w), y), (int(rng.uniform(0.4, 0.9) * w), y), c2, 2)
-        return img
-    # front / back: a brand band with the name, a logo and (front) a barcode.
-    band_y = int(rng.uniform(0.15, 0.35) * h)
-    band_h = int(0.22 * h)
-    cv2.rectangle(img, (0, band_y), (w, band_y + band_h), c1, -1)
-    label = text.upper()[:10]
-    scale = min(1.6, 0.9 * w / max(1, 22 * len(label)))
-    size = cv2.getTextSize(label, font, scale, 2)[0]
-    cv2.putText(
-        img,
-        label,
-        ((w - size[0]) // 2, band_y + (band_h + size[1]) // 2),
-        font,
-        scale,
-        c2 if kind == "front" else bg,
-        2,
-        cv2.LINE_AA,
-    )
-    cx, cy = int(rng.uniform(0.3, 0.7) * w), int(rng.uniform(0.62, 0.75) * h)
-    r = int(rng.uniform(0.12, 0.18) * min(w, h))
-    if kind == "front":
-        cv2.circle(img, (cx, cy), r, c2, -1, cv2.LINE_AA)
-        pts = np.array([[cx - r, cy + r], [cx, cy - r], [cx + r, cy + r]], np.int32)
-        cv2.fillPoly(img, [pts], c1, cv2.LINE_AA)
-        x = int(0.08 * w)
-        while x < 0.4 * w:  # barcode
-            bw = int(rng.integers(1, 5))
-            cv2.rectangle(img, (x, int(0.88 * h)), (x + bw, int(0.97 * h)), (20, 20, 20), -1)
-            x += bw + int(rng.integers(1, 4))
-    else:
-        for i in range(6):
-            y = int(h * (0.6 + 0.06 * i))
-            cv2.line(img, (int(0.1 * w), y), (int(0.9 * w), y), c1, 2)
-    return img
-
-
-def _save_png(img_rgb: np.ndarray, path: Path) -> None:
-    if not cv2.imwrite(str(path), cv2.cvtColor(img_rgb, cv2.COLOR_RGB2BGR)):
-        raise OSError(f"could not write texture {path}")
-
-
 def _write_obj(path: Path, png: Path, vertices, uvs, normals, faces) -> None:
     """faces: lists of (vertex, uv, normal) 0-based index triples."""
     mtl = path.with_suffix(".mtl")
@@ -132,10 +75,6 @@ def _write_obj(path: Path, png: Path, vertices, uvs, normals, faces) -> None:
     lines += [f"vn {x:.6f} {y:.6f} {z:.6f}" for x, y, z in normals]
     lines += ["f " + " ".join(f"{v + 1}/{t + 1}/{n + 1}" for v, t, n in f) for f in faces]
     path.write_text("\n".join(lines) + "\n")
-
-
-def _key(*parts) -> str:
-    return hashlib.sha256(repr(parts).encode()).hexdigest()[:16]
 
 
 def _cache_file(folder: Path, name: str, suffix: str) -> Path:
@@ -161,7 +100,7 @@ def textured_box_obj(
     back, +-y the sides, +z the lid. ``style``: see the module docstring.
     """
     make_face = _face_maker(style)
-    key = _key("box", name, seed, tuple(size), colors, text, 3, *_style_key(style))
+    key = cache_key("box", name, seed, tuple(size), colors, text, 3, *_style_key(style))
     folder = cache_dir("objects", key)
     obj = _cache_file(folder, name, ".obj")
     if obj.exists():
@@ -175,7 +114,7 @@ def textured_box_obj(
             rng, palette, text or name, CELL, CELL, kinds[face]
         )
     png = _cache_file(folder, name, ".png")
-    _save_png(atlas, png)
+    save_png(atlas, png)
 
     hx, hy, hz = (s / 2 for s in size)
     # For each face: outward axis, the (u, v) axes along the face as seen from outside.
@@ -217,7 +156,7 @@ def textured_cylinder_obj(
     """A cylinder (axis +z, centred) as an OBJ: a label wrapped round the side, art on the
     caps. ``style``: see the module docstring."""
     make_face = _face_maker(style)
-    key = _key("cyl", name, seed, radius, height, colors, text, 3, *_style_key(style))
+    key = cache_key("cyl", name, seed, radius, height, colors, text, 3, *_style_key(style))
     folder = cache_dir("objects", key)
     obj = _cache_file(folder, name, ".obj")
     if obj.exists():
@@ -238,7 +177,7 @@ def textured_cylinder_obj(
     cap_col = np.concatenate([cap, np.zeros_like(cap)], axis=0)  # 2 CELL tall
     atlas = np.concatenate([side, cap_col], axis=1)  # (2 CELL) x (5 CELL)
     png = _cache_file(folder, name, ".png")
-    _save_png(atlas, png)
+    save_png(atlas, png)
     w_total = circumference_px + CELL
     u_side = circumference_px / w_total
 
@@ -277,22 +216,3 @@ def textured_cylinder_obj(
             faces.append(tri)
     _write_obj(obj, png, vertices, uvs, normals, faces)
     return obj
-
-
-def wood_texture(seed: int = 0) -> Path:
-    """A light wood-grain PNG for the table top."""
-    folder = cache_dir("objects", _key("wood", seed, 1))
-    png = folder / "wood.png"
-    if png.exists():
-        return png
-    rng = np.random.default_rng(seed)
-    h, w = 512, 512
-    y = np.arange(h)[:, None]
-    x = np.arange(w)[None, :]
-    grain = np.sin(0.09 * y + 3.0 * np.sin(0.011 * x + rng.uniform(0, 6)) + rng.uniform(0, 6))
-    noise = cv2.GaussianBlur(rng.normal(0, 1, (h, w)).astype(np.float32), (0, 0), 3)
-    t = 0.5 + 0.25 * grain + 0.15 * noise
-    base = np.array([196, 160, 118], np.float32)
-    img = np.clip(base[None, None, :] * (0.8 + 0.3 * t[..., None]), 0, 255).astype(np.uint8)
-    _save_png(img, png)
-    return png

@@ -28,7 +28,7 @@ import numpy as np
 from pydrake.math import RigidTransform, RotationMatrix
 
 from drake_hiergrasp.errors import FrameError, check_intrinsics, check_rigid, is_finite_number
-from drake_hiergrasp.sensing.rgbd import RgbdFrame
+from drake_hiergrasp.sensing.frame import RgbdFrame
 
 PLAUSIBLE_DEPTH_M = (0.1, 10.0)
 """Median depths outside this range (m) are refused as a unit mistake."""

@@ -13,7 +13,8 @@ from pydrake.systems.sensors import CameraConfig
 from drake_hiergrasp import visualization as vis
 from drake_hiergrasp.scene.build import build_scene
 from drake_hiergrasp.scene.scenario import Scenario
-from drake_hiergrasp.sensing.rgbd import RgbdFrame, add_fixed_camera, add_rgbd_sensor, read_frame
+from drake_hiergrasp.sensing.frame import RgbdFrame
+from drake_hiergrasp.sensing.rgbd import add_fixed_camera, add_rgbd_sensor, read_frame
 
 
 def look_at(eye, target, up=(0.0, 0.0, 1.0)) -> RigidTransform:
