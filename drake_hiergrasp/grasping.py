@@ -43,7 +43,7 @@ from drake_hiergrasp.systems import (
 )
 
 if TYPE_CHECKING:
-    from drake_hiergrasp.features.learning import GraspModel
+    from drake_hiergrasp.features.model import GraspModel
     from drake_hiergrasp.perception.backbones import Backbone
     from drake_hiergrasp.station import GraspStation
     from drake_hiergrasp.trials import TrialConfig

@@ -41,7 +41,7 @@ from drake_hiergrasp.control.grasp_controller import (
     SequencedGraspController,
     controller_for,
 )
-from drake_hiergrasp.features.learning import GraspModel
+from drake_hiergrasp.features.model import GraspModel
 from drake_hiergrasp.features.model_io import ModelFileError, load_model
 from drake_hiergrasp.grasping import GRASP_TARGETS, GeneratorInputs, make_grasp_generator
 from drake_hiergrasp.grasping import demonstration_targets as demonstration_targets  # callers

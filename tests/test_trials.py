@@ -14,9 +14,9 @@ from drake_hiergrasp.control.grasp_controller import (
     SequencedGraspController,
     controller_for,
 )
-from drake_hiergrasp.features.learning import grasp_frame
+from drake_hiergrasp.features.model import grasp_frame
 from drake_hiergrasp.robot.r2 import HAND_FRAME, HAND_JOINTS
-from drake_hiergrasp.sensing.rgbd import RgbdFrame
+from drake_hiergrasp.sensing.frame import RgbdFrame
 from drake_hiergrasp.systems import (
     GraspPointGenerator,
     HierarchicalFeatureLocator,
