@@ -1,6 +1,6 @@
 """The perception pipeline as Drake LeafSystems, each a thin adapter over the package's code.
 
-Data flow (``../shared/DESIGN.md``)::
+Data flow::
 
     RgbdSensor or RgbdPlayback ──color, depth, camera pose, camera info──▶ MaskedCnnPerceiver
       ──perception──▶ HierarchicalFeatureLocator ──features──▶ GraspPointGenerator ──targets──▶

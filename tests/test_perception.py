@@ -41,7 +41,7 @@ def test_stage_sizes_and_geometry(squeezenet):
     outs = squeezenet.forward_stages(torch.zeros(1, 3, 227, 227), keep=tuple(range(9)))
     sizes = [o.shape[-1] for o in outs.values()]
     assert sizes == [113, 56, 56, 28, 28, 14, 14, 14, 14]
-    # Unit n of fire6..fire9 is centred on pixel 16 n + 15 (DESIGN.md).
+    # Unit n of fire6..fire9 is centred on pixel 16 n + 15 (stride 16, offset 15).
     assert [(g.stride, g.offset) for g in squeezenet.geometry[5:]] == [(16, 15)] * 4
     assert squeezenet.roles == ("fire7", "fire8", "fire9")
 

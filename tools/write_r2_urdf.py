@@ -8,7 +8,7 @@ Usage (from the repository root)::
 The kinematics (joint origins, axes and limits) are the figures of NASA's public R2
 description as listed in ``shared/reference/r2_left_arm_hand_kinematics.md`` (variant A).
 Everything else is ours: primitive collision and visual geometry sized to the real links,
-masses chosen for a well-behaved contact simulation (about 20 g per phalanx, see DESIGN.md),
+masses chosen for a well-behaved contact simulation (``PHALANX_MASS`` per phalanx),
 inertias computed from the primitives, hydroelastic contact properties on the hand and PD
 actuators.
 
@@ -37,7 +37,7 @@ DARK = "0.20 0.20 0.22 1"
 GOLD = "0.85 0.65 0.20 1"
 BLACK = "0.05 0.05 0.05 1"
 
-# Contact properties (DESIGN.md "multi-finger grasp" measurements).
+# Contact properties: compliant fingers, tuned on simulated multi-finger grasps.
 HAND_CONTACT = {
     "hydroelastic_modulus": 1.0e6,
     "mesh_resolution_hint": 0.005,
@@ -197,7 +197,7 @@ def _segment_z(z0: float, z1: float, r: float, x: float = 0.0, color: str = WHIT
 
 
 # Actuator gains: (kp [Nm/rad], kd [Nms/rad], effort limit [Nm]). The arm is PD plus the
-# gravity feed-forward our diagram adds; the fingers use the gains measured in DESIGN.md.
+# gravity feed-forward our diagram adds; the fingers' gains were tuned on simulated grasps.
 ARM_GAINS = [
     (800.0, 80.0, 300.0),
     (800.0, 80.0, 300.0),
@@ -209,7 +209,7 @@ ARM_GAINS = [
 ]
 FINGER_GAINS = (1.0, 0.02, 2.0)
 PHALANX_MASS = 0.02  # kg
-ROTOR_INERTIA = 1e-4  # kg m^2, helps any explicit controller (DESIGN.md)
+ROTOR_INERTIA = 1e-4  # kg m^2, helps any explicit controller
 
 
 def build() -> tuple[list[Link], list[Joint], list[tuple[str, tuple]]]:

@@ -46,10 +46,9 @@ class GraspRule:
     cylinder_wrap_deg: float = 105.0
     """Thumb and index tips this far round the cylinder from its right side (toward the
     camera for the thumb, away from it for the index). Beyond 90 deg the tips are on the
-    far half and pull the cylinder into the palm: an enveloping grasp. At 70 deg (tips on
-    the palm's half, all contact forces pushing the cylinder out of the hand) the
-    demonstrated grasps held 17 of 25 novel-cylinder trials; at 105 deg, 25 of 25
-    (measured with each demonstration's own hand posture)."""
+    far half and pull the cylinder into the palm: an enveloping grasp. With the tips on
+    the palm's half (below 90 deg) all contact forces push the cylinder out of the hand,
+    and fewer demonstrated grasps hold."""
     cuboid_palm_gap: float = 0.03
     """Palm centre this far outside the cuboid's left face (m)."""
     cuboid_palm_angle_deg: float = 30.0
@@ -74,7 +73,7 @@ class GraspRule:
 
 
 @dataclass
-class GraspTargets:
+class DemonstrationTargets:
     """World-frame targets of one demonstrated grasp."""
 
     grasp_type: str
@@ -105,7 +104,7 @@ def grasp_targets(
     X_WC: RigidTransform,
     table_top_z: float,
     rule: GraspRule | None = None,
-) -> GraspTargets:
+) -> DemonstrationTargets:
     """The paper's grasp rule for one resting object, as thumb and index tip targets.
 
     Front and back are the vertical faces of the cuboid nearest and farthest from the
@@ -136,7 +135,7 @@ def grasp_targets(
         p_T[2] = p_I[2] = z
         # A consistent pinch across the left edge: the palm beside the left face.
         palm = (p_T + p_I) / 2 + e_left * (rule.cuboid_edge_offset + rule.cuboid_palm_gap)
-        return GraspTargets(
+        return DemonstrationTargets(
             "cuboid", p_T, p_I, n_front, -n_front, e_left, palm, rule.cuboid_palm_angle_deg
         )
     if spec.grasp_type == "cylinder":
@@ -153,7 +152,7 @@ def grasp_targets(
         # Enveloping: the palm against the cylinder's right side, at the contact height.
         palm = c + (radius + rule.cylinder_palm_gap) * right
         palm[2] = z
-        return GraspTargets(
+        return DemonstrationTargets(
             "cylinder", p_T, p_I, n_T, n_I, right, palm, rule.cylinder_palm_angle_deg
         )
     raise ValueError(
@@ -267,7 +266,7 @@ class DemonstrationSolver:
             q[idx] = np.clip(q[idx] + noise[idx], self.lower[idx], self.upper[idx])
         return q
 
-    def _pregrasp(self, targets: GraspTargets, guess: np.ndarray) -> np.ndarray:
+    def _pregrasp(self, targets: DemonstrationTargets, guess: np.ndarray) -> np.ndarray:
         """A quick guess: the palm centre beside the contact points, facing the object."""
         plant = self.plant
         ik = InverseKinematics(plant, self.plant_context, with_joint_limits=True)
@@ -287,7 +286,7 @@ class DemonstrationSolver:
         result = Solve(ik.prog())
         return result.GetSolution(q) if result.is_success() else guess
 
-    def _palm_faces_object(self, ik, targets: GraspTargets, angle_deg: float) -> None:
+    def _palm_faces_object(self, ik, targets: DemonstrationTargets, angle_deg: float) -> None:
         """The palm's normal (its +z, toward which the fingers curl) within ``angle_deg``
         of the direction from the hand into the object."""
         ik.AddAngleBetweenVectorsConstraint(
@@ -299,7 +298,7 @@ class DemonstrationSolver:
             np.radians(angle_deg),
         )
 
-    def _program(self, targets: GraspTargets, collisions: bool):
+    def _program(self, targets: DemonstrationTargets, collisions: bool):
         plant = self.plant
         ik = InverseKinematics(plant, self.plant_context, with_joint_limits=True)
         q = ik.q()
@@ -320,7 +319,7 @@ class DemonstrationSolver:
             prog.AddQuadraticErrorCost(np.eye(len(q)) * 0.01, self.q_nominal, q)
         return prog, q
 
-    def solve(self, targets: GraspTargets) -> Demonstration:
+    def solve(self, targets: DemonstrationTargets) -> Demonstration:
         """An R2 configuration satisfying the grasp rule, or ``success=False``.
 
         The kinematic part alone (tips and palm direction) solves in milliseconds, so it is
@@ -366,7 +365,7 @@ class DemonstrationSolver:
         )
         return demo
 
-    def _finish(self, targets: GraspTargets, q: np.ndarray, attempts: int) -> Demonstration:
+    def _finish(self, targets: DemonstrationTargets, q: np.ndarray, attempts: int) -> Demonstration:
         plant = self.plant
         plant.SetPositions(self.plant_context, q)
         p_T = self.T.CalcPoseInWorld(self.plant_context).translation()

@@ -34,7 +34,11 @@ import cv2
 import numpy as np
 from pydrake.math import RigidTransform, RotationMatrix
 
-from drake_hiergrasp.dataset.demonstration import DemonstrationSolver, GraspTargets, grasp_targets
+from drake_hiergrasp.dataset.demonstration import (
+    DemonstrationSolver,
+    DemonstrationTargets,
+    grasp_targets,
+)
 from drake_hiergrasp.dataset.generate import (
     _with_object_sets,
     hand_frames_in_camera,
@@ -162,7 +166,7 @@ def _points_targets(p_W: dict[str, np.ndarray], grasp_type: str):
     side = p_H - (p_T + p_I) / 2
     side[2] = 0.0
     approach = side / max(np.linalg.norm(side), 1e-6)
-    return GraspTargets(grasp_type, p_T, p_I, n_T, -n_T, approach, None)
+    return DemonstrationTargets(grasp_type, p_T, p_I, n_T, -n_T, approach, None)
 
 
 def _record(demo: RealDemo, index: int, rule=None) -> GraspRecord:

@@ -8,7 +8,7 @@ target cylinder or cuboid among 3-6 distractors, some touching it or standing in
 it) and scenes of the novel objects. Everything is drawn from one seed: the same seed gives
 identical arrays.
 
-To make the renders look like real frames (DESIGN.md, "Real frames"), by default each scene
+To make the renders look like real frames (``dataset.realism``), by default each scene
 also gets a camera drawn at another distance, tilt and focal length (``camera``), a table
 texture and background colour, exposure jitter on the colour image (``appearance``), a
 depth sensor's faults on the depth image (``depth_noise``), and objects whose faces carry
@@ -95,8 +95,8 @@ class DatasetConfig:
     cuboid_uprights: list[str] = field(default_factory=lambda: ["+z", "-z"])
     """Faces a cuboid may rest on: standing, or upside down (its label and lid change
     places). "+y"/"-y" (lying on a side) are possible too; they change the silhouette so
-    much that the 12-object cross-validation error of cuboids grows from about 2.6 to
-    3.6 cm (measured), so they are not in the paper-like default."""
+    much that the cuboids' cross-validation error grows, so they are not in the
+    paper-like default."""
     max_cuboid_height: float = 0.16
     """A cuboid is not laid on a face that makes it taller than this (m)."""
     lighting: LightingRanges = field(default_factory=LightingRanges)

@@ -1,4 +1,4 @@
-"""Making rendered training frames look like real ones (DESIGN.md, "Real frames").
+"""Making rendered training frames look like real ones.
 
 Features learned on the renders failed on real RGB-D frames: every render came from one head
 camera pose, through one lens, with perfect depth and the same exposure. Real cameras sit
@@ -36,7 +36,8 @@ from drake_hiergrasp.sensing.views import look_at
 @dataclass
 class CameraRanges:
     """Ranges the camera of each scene is drawn from. The default ranges cover the real
-    cameras of DESIGN.md ("Real frames") with some margin."""
+    RGB-D frames of the real-frame benchmark (``drake_hiergrasp.real_frames``) with some
+    margin."""
 
     enabled: bool = True
     """Draw the camera per scene (False: R2's head camera as in the scenario)."""

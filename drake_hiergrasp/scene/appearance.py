@@ -1,7 +1,7 @@
 """Varied surface images: photographs on object faces, and table-top textures.
 
-A texture shortcut made features learned on renders fail on real frames (DESIGN.md, "Real
-frames"): every object's lid carried the same disc. Here each face of an object gets its own
+A texture shortcut made features learned on renders fail on real frames: every object's lid
+carried the same disc, and the features learned the disc. Here each face of an object gets its own
 content, drawn from (name, seed): a crop of a photograph, recoloured, often overprinted with a
 procedural label element, or a procedural label of a kind that need not match the face. The
 photographs are the ones scikit-image ships inside its package (``skimage.data``; nothing is

@@ -43,7 +43,7 @@ from drake_hiergrasp.scene import textures
 
 SHAPES = ("cuboid", "cylinder", "sphere", "ellipsoid")
 SIZE_LENGTHS = {"cuboid": 3, "cylinder": 2, "sphere": 1, "ellipsoid": 3}
-OBJECT_HYDROELASTIC_MODULUS = 5e6  # Pa (DESIGN.md: objects 5e6, fingers 1e6)
+OBJECT_HYDROELASTIC_MODULUS = 5e6  # Pa; stiffer than R2's compliant fingers and palm
 MESH_RESOLUTION_HINT = 0.005  # m
 
 
@@ -59,7 +59,8 @@ class TextureSpec:
     """Brand text printed on the label (default: the object's name)."""
     style: str = "labels"
     """"labels": the original procedural labels, every lid the same disc (a texture
-    shortcut for learned features, DESIGN.md "Real frames"); "varied": each face its own
+    shortcut for learned features: they fire on the lid, not on the shape); "varied":
+    each face its own
     content (photographs and label kinds, see ``scene.appearance``). The dataset generator
     overrides it (``DatasetConfig.object_textures``); simulated trials of a model should
     use the style its dataset was rendered with."""

@@ -1,7 +1,7 @@
 """Procedural packaging textures and textured OBJ meshes for the scene's objects.
 
-The CNN must see structure, not flat colour (DESIGN.md: with one texture repeated on every
-face the most stable features sat on the top label). So each object gets its own
+The CNN must see structure, not flat colour (with one texture repeated on every face, the
+most stable features sit on the top label). So each object gets its own
 deterministic "product label": a brand band with its name, a logo, small print and a barcode
 on the front; different art on the back and sides; a plain lid. Cuboids are OBJ boxes whose
 faces map to different cells of one texture atlas; cylinders wrap a label round the side.
