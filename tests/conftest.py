@@ -86,3 +86,30 @@ def small_models(small_dataset, squeezenet, tmp_path_factory):
             records = [ds[i] for i in ds.select(grasp_type=t, split="single")]
             paths[t] = save_model(FeatureLearner(squeezenet).learn(records), out / f"{t}.npz")
     return paths
+
+
+@pytest.fixture(scope="session")
+def records(small_dataset):
+    """The small dataset's single-object records by grasp type."""
+    from drake_hiergrasp.dataset.store import GraspDataset
+
+    with GraspDataset.open(small_dataset) as ds:
+        return {
+            t: [ds[i] for i in ds.select(grasp_type=t, split="single")]
+            for t in ("cylinder", "cuboid")
+        }
+
+
+@pytest.fixture(scope="session")
+def learner(squeezenet):
+    """A learner that predicts from a single fired feature (``min_votes=1``)."""
+    from drake_hiergrasp.features.learning import FeatureLearner
+    from drake_hiergrasp.features.model import FeatureConfig
+
+    return FeatureLearner(squeezenet, FeatureConfig(min_votes=1))
+
+
+@pytest.fixture(scope="session")
+def cylinder_model(learner, records):
+    """The hier-feat model of the small dataset's cylinders."""
+    return learner.learn(records["cylinder"])

@@ -1,0 +1,28 @@
+"""Model files (``features.model_io``): a round trip, and the errors of bad files."""
+
+import numpy as np
+import pytest
+
+from drake_hiergrasp.features.model import EFFECTORS
+from drake_hiergrasp.features.model_io import ModelFileError, load_model, save_model
+from drake_hiergrasp.features.prediction import predict
+
+
+def test_model_file_round_trip_and_errors(tmp_path, cylinder_model, squeezenet, records):
+    path = save_model(cylinder_model, tmp_path / "cyl.npz")
+    back = load_model(path, backbone="squeezenet1_1")
+    np.testing.assert_array_equal(back.posture.p_GH, cylinder_model.posture.p_GH)
+    frame = records["cylinder"][1].frame
+    a, b = predict(cylinder_model, squeezenet, frame), predict(back, squeezenet, frame)
+    for e in EFFECTORS:
+        np.testing.assert_array_equal(a.points_C[e], b.points_C[e])
+    with pytest.raises(FileExistsError):
+        save_model(cylinder_model, path)
+    with pytest.raises(ModelFileError, match="backbone 'squeezenet1_1', not 'vgg19'"):
+        load_model(path, backbone="vgg19")
+    cut = tmp_path / "cut.npz"
+    cut.write_bytes(path.read_bytes()[:200])
+    with pytest.raises(ModelFileError, match="not a readable model file"):
+        load_model(cut)
+    with pytest.raises(ModelFileError, match="no model file"):
+        load_model(tmp_path / "none.npz")
