@@ -395,29 +395,39 @@ def train(
     )
 
 
-@cli.command()
-@click.argument("what", type=click.Choice(["cv", "compare"]))
-@dataset_option
-@click.option("--locate-at", default="image", show_default=True)
-@click.option(
-    "--out", type=click.Path(path_type=Path), default=Path("experiments/results"), show_default=True
+@cli.command(
+    context_settings={
+        "ignore_unknown_options": True,
+        "allow_interspersed_args": False,
+        "help_option_names": [],
+    },
+    add_help_option=False,
 )
-def evaluate(what: str, dataset_path: Path, locate_at: str, out: Path) -> None:
-    """Run the paper's Table I ('cv') or Table II ('compare') experiment."""
-    import runpy
+@click.argument("what", required=False)
+@click.argument("args", nargs=-1, type=click.UNPROCESSED)
+@click.pass_context
+def evaluate(ctx: click.Context, what: str | None, args: tuple[str, ...]) -> None:
+    """Run an experiment: 'cv' (Table I), 'compare' (Table II), 'trials' (Table III),
+    'cuboid-errors', 'layer-mapping', 'real-frames', 'real-frames-ablation'. Options after
+    the name go to the experiment ('hiergrasp evaluate cv --help' lists them); results go
+    to experiments/results/ of the working directory unless --out says otherwise."""
+    from drake_hiergrasp import experiments
 
-    script = {"cv": "cross_validation.py", "compare": "comparison.py"}[what]
-    path = Path(__file__).resolve().parents[1] / "experiments" / script
-    sys.argv = [
-        str(path),
-        "--dataset",
-        str(dataset_path),
-        "--locate-at",
-        locate_at,
-        "--out",
-        str(out),
-    ]
-    runpy.run_path(str(path), run_name="__main__")
+    if what is None or what in ("-h", "--help"):
+        click.echo(ctx.get_help())
+        click.echo("\nExperiments:")
+        for name, module in experiments.EXPERIMENTS.items():
+            click.echo(f"  {name:22s} drake_hiergrasp.experiments.{module}")
+        return
+    if experiments.module_name(what) is None:
+        raise UsageError(
+            f"no experiment {what!r}; choose one of {', '.join(experiments.EXPERIMENTS)}"
+        )
+    try:
+        rc = experiments.run(what, list(args))
+    except SystemExit as e:  # argparse: --help (0) or a bad option (2, already printed)
+        rc = e.code if isinstance(e.code, int) else (0 if e.code is None else 2)
+    ctx.exit(rc)
 
 
 @cli.command()

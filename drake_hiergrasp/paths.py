@@ -6,7 +6,18 @@ import os
 from pathlib import Path
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
-MODELS_DIR = Path(os.environ.get("DRAKE_HIERGRASP_MODELS", REPO_ROOT / "models"))
+
+
+def _models_dir() -> Path:
+    """``$DRAKE_HIERGRASP_MODELS``, else the copy a wheel carries inside the package (a
+    non-editable install), else the source checkout's ``models/``."""
+    if "DRAKE_HIERGRASP_MODELS" in os.environ:
+        return Path(os.environ["DRAKE_HIERGRASP_MODELS"])
+    installed = Path(__file__).resolve().parent / "models"
+    return installed if installed.is_dir() else REPO_ROOT / "models"
+
+
+MODELS_DIR = _models_dir()
 
 
 def cache_dir(*parts: str) -> Path:

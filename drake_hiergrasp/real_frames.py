@@ -5,7 +5,7 @@ its sources are licensed for non-commercial research only, so they are read from
 never copied in). Each frame folder holds ``color.png``, ``depth.npy`` (metres, 0 = no
 return) and ``intrinsics.json``; some also ``mask.png`` + ``labels.json`` (per-object masks
 with a type) and ``poses.json`` (estimated object poses with their extents). Frames without
-masks are marked by hand as pixel boxes in ``experiments/real_frames_targets.json``.
+masks are marked by hand as pixel boxes in ``drake_hiergrasp/experiments/real_frames_targets.json``.
 
 Every cuboid and cylinder standing on the table is a target. A target's grasp is judged by
 ``plausibility`` (tips near the observed surface on opposite sides, hand outside object and

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from drake_hiergrasp.cli import main
+from drake_hiergrasp.experiments.real_frames import MARKED
 from drake_hiergrasp.features.plausibility import plausibility
 from drake_hiergrasp.perception.segmentation import SegmentationConfig, Target, segment_object
 from drake_hiergrasp.real_frames import (
@@ -19,7 +20,6 @@ from drake_hiergrasp.real_frames import (
 )
 
 ROOT = Path(__file__).resolve().parents[2] / "shared" / "real_tabletop"
-MARKED = Path(__file__).resolve().parents[1] / "experiments" / "real_frames_targets.json"
 
 
 @pytest.fixture(scope="module")

@@ -1,0 +1,75 @@
+"""Paper Table II: hier-feat against baseline, indv-filter, conv5-filter and conv5-max.
+
+Reproduce:  .venv/bin/python experiments/comparison.py
+       (or .venv/bin/hiergrasp evaluate compare [options])
+(needs data/r2_grasps.h5: '.venv/bin/hiergrasp dataset build')
+
+Single object: the cross-validation average grasp position error (cm), averaged over the
+three end effectors and both object types. Clutter: train on all 60 single-object records of
+a type, test on its 12 cluttered scenes; a case fails unless thumb and index errors are both
+below 5 cm and the hand-frame error below 10 cm. Writes
+experiments/results/comparison.{json,md}.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from drake_hiergrasp.experiments.common import argv_or_sys, command, evaluator, parser, write
+from drake_hiergrasp.features.learning import EFFECTORS, METHODS
+
+PAPER_CV_CM = {
+    "hier-feat": 1.719,
+    "baseline": 1.805,
+    "indv-filter": 2.114,
+    "conv5-filter": 1.755,
+    "conv5-max": 2.138,
+}
+PAPER_CLUTTER = {
+    "hier-feat": 2,
+    "baseline": 20,
+    "indv-filter": 13,
+    "conv5-filter": 19,
+    "conv5-max": 2,
+}
+
+
+def main(argv: list[str] | None = None, prog: str | None = None) -> int:
+    """Runs Table II with command-line arguments ``argv`` (default: the process's)."""
+    argv = argv_or_sys(argv)
+    args = parser(__doc__, prog).parse_args(argv)
+    ev = evaluator(args)
+    cv_cm, failures, details, total = {}, {}, {}, 0
+    for method in METHODS:
+        cv = ev.cross_validation(method)
+        cv_cm[method] = float(
+            100 * np.mean([cv["average"][t][e] for t in ("cylinder", "cuboid") for e in EFFECTORS])
+        )
+        cl = ev.clutter(method)
+        failures[method], total = cl["failures"], cl["total"]
+        details[method] = {"cross_validation": cv, "clutter": cl}
+        print(f"{method}: {cv_cm[method]:.3f} cm, clutter failures {cl['failures']}/{total}")
+    lines = [
+        "| | " + " | ".join(METHODS) + " |",
+        "|---|" + "---|" * len(METHODS),
+        "| single object: CV grasp position error (cm) | "
+        + " | ".join(f"{cv_cm[m]:.3f} ({PAPER_CV_CM[m]})" for m in METHODS)
+        + " |",
+        f"| clutter: failed cases of {total} | "
+        + " | ".join(f"{failures[m]} ({PAPER_CLUTTER[m]})" for m in METHODS)
+        + " |",
+    ]
+    md = "Our results; the paper's Table II in parentheses.\n\n" + "\n".join(lines)
+    result = {
+        "single_object_cv_error_cm": cv_cm,
+        "clutter_failures": failures,
+        "clutter_total": total,
+        "paper": {"single_object_cv_error_cm": PAPER_CV_CM, "clutter_failures": PAPER_CLUTTER},
+        "details": details,
+    }
+    write(args, "comparison", result, md, command("comparison", argv, prog))
+    return 0
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,310 @@
+"""Paper Table III: simulated grasp trials on the 10 novel objects, hier-feat vs point cloud.
+
+Reproduce:  .venv/bin/python experiments/grasp_trials.py [--workers 2]
+       (or .venv/bin/hiergrasp evaluate trials [options])
+(needs data/r2_grasps.h5: '.venv/bin/hiergrasp dataset build')
+
+One model per grasp type is learned from all 60 single-object records of the training
+objects of that type (cached in data/models/). Each novel object is tried at the 5 resting
+poses of its records in the dataset's ``novel`` split (random poses on the table, drawn when
+the dataset was built), by both methods: the same poses for both. The head camera renders
+the scene, the diagram perceives, pre-shapes, closes and lifts; a trial succeeds when the
+object ends at least 10 cm higher and still in the hand 2 s after the lift.
+Writes experiments/results/grasp_trials.{json,md} and one meshcat HTML per object (its
+first hier-feat trial) to results/grasp_trials/.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import time
+from collections import defaultdict
+from pathlib import Path
+
+from drake_hiergrasp.experiments.common import argv_or_sys, command, parser, write
+
+PAPER = {
+    "point-cloud": {"cylinder": 0.36, "cuboid": 0.52},
+    "hier-feat": {"cylinder": 1.0, "cuboid": 0.96},
+}
+_WORKER: dict = {}
+VALIDATION_SEED = 4242
+VALIDATION_POSES = Path("data/novel_validation_poses.h5")
+
+
+def validation_poses(path: Path) -> Path:
+    """Novel-object scenes at poses the controller defaults were not chosen on: the
+    dataset generator's ``novel`` split alone, with another seed (about 30 s to make)."""
+    from drake_hiergrasp.dataset.generate import DatasetConfig, generate
+
+    if not path.exists():
+        print(f"generating the validation poses into {path} ...", flush=True)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        generate(
+            DatasetConfig(
+                seed=VALIDATION_SEED,
+                records_per_object=0,
+                clutter_per_type=0,
+                novel_per_object=3,
+            ),
+            path,
+        )
+    return path
+
+
+def trained_model(dataset: str, grasp_type: str, models_dir: Path, backbone):
+    """The hier-feat model of ``grasp_type`` from all training records (cached)."""
+    from drake_hiergrasp.dataset.store import GraspDataset
+    from drake_hiergrasp.features.learning import FeatureConfig, FeatureLearner
+    from drake_hiergrasp.features.model_io import load_model, save_model
+
+    path = models_dir / f"{grasp_type}.npz"
+    if path.exists():
+        return load_model(path, backbone=backbone.name)
+    with GraspDataset.open(dataset) as ds:
+        records = [ds[i] for i in ds.select(grasp_type=grasp_type, split="single")]
+    print(f"learning the {grasp_type} model from {len(records)} records ...", flush=True)
+    model = FeatureLearner(backbone, FeatureConfig()).learn(records)
+    save_model(model, path)
+    return model
+
+
+def _init(dataset: str, models_dir: str) -> None:
+    import torch
+
+    from drake_hiergrasp.features.model_io import load_model
+    from drake_hiergrasp.perception.backbones import make_backbone
+
+    torch.set_num_threads(1)
+    _WORKER["net"] = make_backbone()
+    _WORKER["models"] = {
+        t: load_model(Path(models_dir) / f"{t}.npz") for t in ("cylinder", "cuboid")
+    }
+
+
+def _run(job: dict) -> dict:
+    from drake_hiergrasp.scene.scenario import PlacedObject
+    from drake_hiergrasp.trials import TrialConfig, demonstration_targets, run_trial
+
+    cfg = TrialConfig(
+        object_name=job["object"],
+        pose=PlacedObject(**job["pose"]),
+        method=job["method"],
+        html=job.get("html", ""),
+    )
+    if job["method"] == "oracle":
+        from drake_hiergrasp.dataset.store import GraspDataset
+
+        with GraspDataset.open(job["dataset"]) as ds:
+            record = ds[ds.index_of(job["record"])]
+        cfg.oracle_targets = demonstration_targets(record, _WORKER["models"][job["type"]])
+    res = run_trial(cfg, _WORKER["models"][job["type"]], _WORKER["net"])
+    return job | {"result": res.as_dict()}
+
+
+def run_jobs(jobs: list[dict], workers: int, init_args: tuple) -> list[dict]:
+    """Runs the trials in ``workers`` processes. A trial that kills its process (a
+    simulation that aborts inside Drake) is recorded as failed rather than hanging the pool:
+    the trials caught in a broken pool are run again one process each."""
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+    from concurrent.futures.process import BrokenProcessPool
+
+    from tqdm import tqdm
+
+    ctx = mp.get_context("spawn")
+    results, bar = [], tqdm(total=len(jobs), desc="trials")
+
+    def pool(n):
+        return ProcessPoolExecutor(n, mp_context=ctx, initializer=_init, initargs=init_args)
+
+    broken = []
+    with pool(workers) as ex:
+        futures = {ex.submit(_run, j): j for j in jobs}
+        for f in as_completed(futures):
+            try:
+                results.append(f.result())
+                bar.update()
+            except BrokenProcessPool:
+                broken.append(futures[f])
+    for job in broken:
+        with pool(1) as ex:
+            try:
+                results.append(ex.submit(_run, job).result())
+            except BrokenProcessPool:
+                results.append(job | {"result": _crashed(job)})
+        bar.update()
+    bar.close()
+    return results
+
+
+def _crashed(job: dict) -> dict:
+    from drake_hiergrasp.trials import TrialResult
+
+    reason = "simulation crashed: the trial's process died inside Drake"
+    return TrialResult(job["object"], job["method"], False, reason).as_dict()
+
+
+def jobs_from_dataset(dataset: str, per_object: int, html_dir: Path, methods=None) -> list[dict]:
+    import dataclasses
+
+    from drake_hiergrasp.dataset.store import GraspDataset
+    from drake_hiergrasp.scene.objects import load_object_set
+    from drake_hiergrasp.trials import TRIAL_METHODS, placed_object
+
+    specs = load_object_set("novel")
+    jobs = []
+    seen = defaultdict(int)
+    with GraspDataset.open(dataset) as ds:
+        for i in ds.select(split="novel"):
+            r = ds[i]
+            k = seen[r.object_name]
+            if k >= per_object:
+                continue
+            seen[r.object_name] += 1
+            pose = dataclasses.asdict(placed_object(specs[r.object_name], r.X_WO))
+            for method in methods or TRIAL_METHODS:
+                job = {
+                    "dataset": dataset,
+                    "object": r.object_name,
+                    "type": specs[r.object_name].grasp_type,
+                    "trial": k,
+                    "record": r.record_id,
+                    "method": method,
+                    "pose": pose,
+                }
+                if k == 0 and method == "hier-feat":
+                    job["html"] = str(html_dir / f"{r.object_name}.html")
+                jobs.append(job)
+    return jobs
+
+
+def main(argv: list[str] | None = None, prog: str | None = None) -> int:
+    """Runs Table III (or ``--oracle``, ``--validation``) with command-line arguments
+    ``argv`` (default: the process's)."""
+    argv = argv_or_sys(argv)
+    p = parser(__doc__, prog)
+    p.add_argument("--workers", type=int, default=2, help="parallel trial processes")
+    p.add_argument("--trials-per-object", type=int, default=5)
+    p.add_argument("--models-dir", type=Path, default=Path("data/models"))
+    p.add_argument("--html-dir", type=Path, default=Path("results/grasp_trials"))
+    p.add_argument(
+        "--oracle",
+        action="store_true",
+        help="diagnosis: the demonstrations' own targets in place of any generator "
+        "(writes grasp_trials_oracle.*)",
+    )
+    p.add_argument(
+        "--validation",
+        action="store_true",
+        help="a check on other poses: 3 new random poses per novel object (seed "
+        f"{VALIDATION_SEED}, generated into {VALIDATION_POSES} if missing); writes "
+        "grasp_trials_validation.*",
+    )
+    args = p.parse_args(argv)
+    import torch
+
+    from drake_hiergrasp.perception.backbones import make_backbone
+
+    torch.set_num_threads(2)
+    args.models_dir.mkdir(parents=True, exist_ok=True)
+    args.html_dir.mkdir(parents=True, exist_ok=True)
+    net = make_backbone(args.backbone)
+    t0 = time.perf_counter()
+    for t in ("cylinder", "cuboid"):
+        trained_model(args.dataset, t, args.models_dir, net)
+    learn_s = time.perf_counter() - t0
+    methods = ("oracle",) if args.oracle else None
+    poses = args.dataset
+    if args.validation:
+        poses = str(validation_poses(VALIDATION_POSES))
+        args.trials_per_object = 3
+    jobs = jobs_from_dataset(poses, args.trials_per_object, args.html_dir, methods)
+    t1 = time.perf_counter()
+    results = run_jobs(jobs, args.workers, (args.dataset, str(args.models_dir)))
+    trials_s = time.perf_counter() - t1
+    results.sort(key=lambda j: (j["type"], j["object"], j["method"], j["trial"]))
+
+    objects: dict = defaultdict(lambda: defaultdict(int))
+    per_type: dict = defaultdict(lambda: defaultdict(list))
+    reasons: dict = defaultdict(lambda: defaultdict(int))
+    rtf = []
+    for j in results:
+        r = j["result"]
+        objects[j["object"]][j["method"]] += int(r["success"])
+        per_type[j["type"]][j["method"]].append(r["success"])
+        if not r["success"]:
+            reasons[j["method"]][r["reason"].split(":")[0]] += 1
+        if r["sim_time"] > 1:
+            rtf.append(r["realtime_factor"])
+    n = args.trials_per_object
+    methods = [
+        m for m in ("point-cloud", "hier-feat", "oracle") if any(j["method"] == m for j in results)
+    ]
+    result = {
+        "trials": n,
+        "objects": {o: dict(v) for o, v in objects.items()},
+        "success_rate": {
+            m: sum(sum(per_type[t][m]) for t in per_type)
+            / max(1, sum(len(per_type[t][m]) for t in per_type))
+            for m in methods
+        },
+        "success_rate_by_type": {
+            t: {m: sum(v[m]) / max(1, len(v[m])) for m in methods} for t, v in per_type.items()
+        },
+        "failure_reasons": {m: dict(v) for m, v in reasons.items()},
+        "realtime_factor": {
+            "median": float(sorted(rtf)[len(rtf) // 2]) if rtf else None,
+            "min": min(rtf) if rtf else None,
+        },
+        "learning_s": learn_s,
+        "trials_s": trials_s,
+        "workers": args.workers,
+        "paper": PAPER,
+        "trial_results": results,
+    }
+    lines = [
+        "| object | type | " + " | ".join(methods) + " |",
+        "|---|---|" + "---|" * len(methods),
+    ]
+    types = {j["object"]: j["type"] for j in results}
+    for o in sorted(objects, key=lambda o: (types[o], o)):
+        cells = " | ".join(f"{objects[o][m]}/{n}" for m in methods)
+        lines.append(f"| {o} | {types[o]} | {cells} |")
+    for t, v in sorted(result["success_rate_by_type"].items()):
+        cells = " | ".join(
+            f"**{100 * v[m]:.0f} %**"
+            + (f" (paper {100 * PAPER[m][t]:.0f} %)" if m in PAPER else "")
+            for m in methods
+        )
+        lines.append(f"| **{t}s** | | {cells} |")
+    sr = result["success_rate"]
+    lines.append("| **all** | | " + " | ".join(f"**{100 * sr[m]:.0f} %**" for m in methods) + " |")
+    md = "\n".join(
+        [
+            "# Diagnosis: the grasp trials with the demonstrations' own targets"
+            if args.oracle
+            else "# Check: the grasp trials at other random poses (not used to tune anything)"
+            if args.validation
+            else "# Table III: simulated grasp trials on novel objects",
+            "",
+            *lines,
+            "",
+        ]
+        + [
+            "Failure reasons: "
+            + "; ".join(f"{m}: {dict(v)}" for m, v in result["failure_reasons"].items()),
+            "",
+            f"Realtime factor per trial (perception excluded): median "
+            f"{result['realtime_factor']['median']:.2f}, min {result['realtime_factor']['min']:.2f}. "
+            f"Trials took {trials_s / 60:.1f} min with {args.workers} workers "
+            f"(+ {learn_s / 60:.1f} min learning the two models).",
+        ]
+    )
+    flag = "oracle" if args.oracle else "validation" if args.validation else ""
+    stem = "grasp_trials" + (f"_{flag}" if flag else "")
+    write(args, stem, result, md, command("grasp_trials", argv, prog))
+    return 0
+
+
+if __name__ == "__main__":
+    main()
