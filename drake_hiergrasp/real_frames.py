@@ -297,32 +297,51 @@ def run_benchmark(
     """Evaluates every target (one row each, ``TargetResult`` fields plus ``held_out``);
     with ``pictures``, one PNG per frame with its grasps drawn. A target whose evaluation
     raises is recorded as a crash, with the exception, not skipped."""
-    import traceback
-
     from tqdm import tqdm
 
-    by_frame: dict[str, list[RealTarget]] = {}
-    for t in targets:
-        by_frame.setdefault(f"{t.source}/{t.frame}", []).append(t)
     rows = []
-    for key, ts in tqdm(by_frame.items(), desc="real frames", unit="frame"):
-        frame = read_real_frame(Path(root) / key)
-        frame_rows = []
-        for t in ts:
-            try:
-                big = frame.depth.shape[1] >= 1280
-                r = evaluate_target(t, frame, models, backbone, resolution_check=big).__dict__
-            except Exception as e:  # a crash is a result to report, not to hide
-                r = TargetResult(t.key, t.source, t.object_type).__dict__
-                r["crashed"] = f"{type(e).__name__}: {e}"
-                traceback.print_exc()
-            r["held_out"] = t.source in HELD_OUT
-            frame_rows.append(r)
+    for key, ts in tqdm(by_frame(targets).items(), desc="real frames", unit="frame"):
+        frame_rows = evaluate_frame(key, ts, models, backbone, root)
         rows.extend(frame_rows)
         if pictures is not None:
-            pictures.mkdir(parents=True, exist_ok=True)
-            draw_frame(pictures / f"{key.replace('/', '_')}.png", frame, frame_rows)
+            draw_frame_rows(pictures, root, key, frame_rows)
     return rows
+
+
+def by_frame(targets: list[RealTarget]) -> dict[str, list[RealTarget]]:
+    """The targets grouped by frame (``"<source>/<frame>"``), in order."""
+    out: dict[str, list[RealTarget]] = {}
+    for t in targets:
+        out.setdefault(f"{t.source}/{t.frame}", []).append(t)
+    return out
+
+
+def evaluate_frame(
+    key: str, targets: list[RealTarget], models: dict, backbone, root: Path
+) -> list[dict]:
+    """``run_benchmark``'s rows of one frame (``"<source>/<frame>"`` under ``root``)."""
+    import traceback
+
+    frame = read_real_frame(Path(root) / key)
+    rows = []
+    for t in targets:
+        try:
+            big = frame.depth.shape[1] >= 1280
+            r = evaluate_target(t, frame, models, backbone, resolution_check=big).__dict__
+        except Exception as e:  # a crash is a result to report, not to hide
+            r = TargetResult(t.key, t.source, t.object_type).__dict__
+            r["crashed"] = f"{type(e).__name__}: {e}"
+            traceback.print_exc()
+        r["held_out"] = t.source in HELD_OUT
+        rows.append(r)
+    return rows
+
+
+def draw_frame_rows(pictures: Path, root: Path, key: str, rows: list[dict]) -> Path:
+    """The picture of one frame's grasps, ``pictures/<source>_<frame>.png``."""
+    pictures.mkdir(parents=True, exist_ok=True)
+    frame = read_real_frame(Path(root) / key)
+    return draw_frame(pictures / f"{key.replace('/', '_')}.png", frame, rows)
 
 
 def summarize(rows: list[dict]) -> dict:

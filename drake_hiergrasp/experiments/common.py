@@ -113,3 +113,125 @@ def write(args: argparse.Namespace, stem: str, result: dict, markdown: str, cmd:
     (args.out / f"{stem}.md").write_text(f"<!-- reproduce: {cmd} -->\n\n{markdown}\n")
     print(markdown)
     print(f"wrote {args.out / stem}.json and .md")
+
+
+def evaluator_worker(dataset: str, backbone: str, locate_at: str, learner_workers: int | None):
+    """``setup`` of an evaluation worker (once per process): an ``Evaluator`` on the
+    dataset file (read at the same path on every machine), its perception memoised across
+    the folds this worker runs."""
+    import torch
+
+    from drake_hiergrasp.dataset.store import GraspDataset
+    from drake_hiergrasp.features.evaluation import Evaluator
+    from drake_hiergrasp.features.learning import FeatureConfig
+    from drake_hiergrasp.perception.backbones import make_backbone
+
+    torch.set_num_threads(2 if learner_workers is None else 1)
+    return Evaluator(
+        GraspDataset.open(dataset),
+        make_backbone(backbone),
+        FeatureConfig(locate_at=locate_at),
+        progress=False,
+        workers=learner_workers,
+    )
+
+
+def evaluation_job(ev, job: dict) -> dict:
+    """``work`` of an evaluation worker: one cross-validation fold (``kind`` "cv") or one
+    grasp type's clutter cases (``kind`` "clutter")."""
+    if job["kind"] == "cv":
+        return ev.cv_fold(job["method"], job["type"], job["object"])
+    from drake_hiergrasp.features.evaluation import ClutterCriteria
+
+    return {"cases": ev.clutter_cases(job["method"], job["type"], ClutterCriteria())}
+
+
+def run_evaluation(
+    args: argparse.Namespace, runner, methods: list[str], clutter: bool = False
+) -> dict:
+    """Table I's folds (and with ``clutter`` Table II's clutter cases) of each method as
+    jobs on ``runner`` (``drake_hiergrasp.jobs``); ``{"cv": {method: result}, "clutter":
+    {method: result}}`` in the shapes of ``Evaluator.cross_validation`` and ``.clutter``.
+    A job that failed raises ``ExperimentError`` naming it (a table with a hole in it would
+    be wrong)."""
+    from drake_hiergrasp.dataset.store import GraspDataset
+    from drake_hiergrasp.errors import HiergraspError
+    from drake_hiergrasp.features.evaluation import clutter_summary, cv_summary
+    from drake_hiergrasp.jobs import Job, run_jobs
+
+    with GraspDataset.open(args.dataset) as ds:
+        folds = [
+            (t, name)
+            for t in ("cylinder", "cuboid")
+            for name in ds.objects(split="single", grasp_type=t)
+        ]
+    jobs = [
+        Job(f"cv/{m}/{t}/{name}", {"kind": "cv", "method": m, "type": t, "object": name})
+        for m in methods
+        for t, name in folds
+    ]
+    if clutter:
+        jobs += [
+            Job(f"clutter/{m}/{t}", {"kind": "clutter", "method": m, "type": t})
+            for m in methods
+            for t in ("cylinder", "cuboid")
+        ]
+    learner_workers = None if (runner.workers == 0 and not runner.ray) else 1
+    signature = {
+        "dataset": str(args.dataset),
+        "dataset_bytes": Path(args.dataset).stat().st_size,
+        "backbone": args.backbone,
+        "locate_at": args.locate_at,
+    }
+    t0 = time.perf_counter()
+    out = run_jobs(
+        jobs,
+        evaluation_job,
+        runner,
+        setup=evaluator_worker,
+        shared=(str(args.dataset), args.backbone, args.locate_at, learner_workers),
+        signature=signature,
+        desc="folds",
+    )
+    failed = [o for o in out.values() if not o.ok]
+    if failed:
+        raise HiergraspError(
+            f"{len(failed)} of {len(out)} jobs failed, first {failed[0].id}: "
+            f"{failed[0].error.splitlines()[0]} (rerun with --resume to run only those)"
+        )
+    seconds = time.perf_counter() - t0
+    res: dict = {"cv": {}, "clutter": {}}
+    for m in methods:
+        per_object = {name: out[f"cv/{m}/{t}/{name}"].result for t, name in folds}
+        res["cv"][m] = cv_summary(m, per_object, folds) | {"seconds": seconds}
+        if clutter:
+            cases = [
+                c for t in ("cylinder", "cuboid") for c in out[f"clutter/{m}/{t}"].result["cases"]
+            ]
+            res["clutter"][m] = clutter_summary(m, cases)
+    return res
+
+
+def model_bytes(model) -> bytes:
+    """A learned model as its ``.npz`` file's bytes (``save_model``), to send to workers."""
+    import tempfile
+
+    from drake_hiergrasp.features.model_io import save_model
+
+    with tempfile.TemporaryDirectory(prefix="hiergrasp_model_") as tmp:
+        return Path(save_model(model, Path(tmp) / "model.npz")).read_bytes()
+
+
+def load_models(model_files: dict) -> dict:
+    """{grasp type: model} from {grasp type: ``.npz`` bytes} (``model_bytes``)."""
+    import tempfile
+
+    from drake_hiergrasp.features.model_io import load_model
+
+    models = {}
+    with tempfile.TemporaryDirectory(prefix="hiergrasp_models_") as tmp:
+        for t, data in model_files.items():
+            path = Path(tmp) / f"{t}.npz"
+            path.write_bytes(data)
+            models[t] = load_model(path)
+    return models

@@ -15,8 +15,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from drake_hiergrasp.experiments.common import argv_or_sys, command, evaluator, parser, write
+from drake_hiergrasp.experiments.common import argv_or_sys, command, parser, run_evaluation, write
 from drake_hiergrasp.features.learning import EFFECTORS, METHODS
+from drake_hiergrasp.jobs import add_runner_options, runner_from_args
 
 PAPER_CV_CM = {
     "hier-feat": 1.719,
@@ -37,15 +38,18 @@ PAPER_CLUTTER = {
 def main(argv: list[str] | None = None, prog: str | None = None) -> int:
     """Runs Table II with command-line arguments ``argv`` (default: the process's)."""
     argv = argv_or_sys(argv)
-    args = parser(__doc__, prog).parse_args(argv)
-    ev = evaluator(args)
+    p = parser(__doc__, prog)
+    add_runner_options(p, workers=0)
+    args = p.parse_args(argv)
+    runner = runner_from_args(args, args.out / "comparison.jsonl")
+    res = run_evaluation(args, runner, list(METHODS), clutter=True)
     cv_cm, failures, details, total = {}, {}, {}, 0
     for method in METHODS:
-        cv = ev.cross_validation(method)
+        cv = res["cv"][method]
         cv_cm[method] = float(
             100 * np.mean([cv["average"][t][e] for t in ("cylinder", "cuboid") for e in EFFECTORS])
         )
-        cl = ev.clutter(method)
+        cl = res["clutter"][method]
         failures[method], total = cl["failures"], cl["total"]
         details[method] = {"cross_validation": cv, "clutter": cl}
         print(f"{method}: {cv_cm[method]:.3f} cm, clutter failures {cl['failures']}/{total}")
@@ -66,6 +70,7 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
         "clutter_total": total,
         "paper": {"single_object_cv_error_cm": PAPER_CV_CM, "clutter_failures": PAPER_CLUTTER},
         "details": details,
+        "ran_on": runner.where,
     }
     write(args, "comparison", result, md, command("comparison", argv, prog))
     return 0

@@ -14,7 +14,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from drake_hiergrasp.experiments.common import argv_or_sys, command, evaluator, parser, write
+from drake_hiergrasp.experiments.common import argv_or_sys, command, parser, run_evaluation, write
+from drake_hiergrasp.jobs import add_runner_options, runner_from_args
 
 PAPER = {
     "cylinder": {"thumb_tip": 0.0163, "index_tip": 0.0150, "hand_frame": 0.0240},
@@ -25,9 +26,12 @@ PAPER = {
 def main(argv: list[str] | None = None, prog: str | None = None) -> int:
     """Runs Table I with command-line arguments ``argv`` (default: the process's)."""
     argv = argv_or_sys(argv)
-    args = parser(__doc__, prog).parse_args(argv)
-    ev = evaluator(args)
-    res = ev.cross_validation("hier-feat")
+    p = parser(__doc__, prog)
+    add_runner_options(p, workers=0)
+    args = p.parse_args(argv)
+    runner = runner_from_args(args, args.out / "cross_validation.jsonl")
+    res = run_evaluation(args, runner, ["hier-feat"])["cv"]["hier-feat"]
+    res["ran_on"] = runner.where
     lines = [
         "| object | type | thumb tip (cm) | index tip (cm) | hand frame (cm) | no grasp | "
         "hand from tips (cm) |",

@@ -16,18 +16,17 @@ first hier-feat trial) to results/grasp_trials/.
 
 from __future__ import annotations
 
-import multiprocessing as mp
 import time
 from collections import defaultdict
 from pathlib import Path
 
-from drake_hiergrasp.experiments.common import argv_or_sys, command, parser, write
+from drake_hiergrasp.experiments.common import argv_or_sys, command, load_models, parser, write
+from drake_hiergrasp.jobs import add_runner_options, runner_from_args
 
 PAPER = {
     "point-cloud": {"cylinder": 0.36, "cuboid": 0.52},
     "hier-feat": {"cylinder": 1.0, "cuboid": 0.96},
 }
-_WORKER: dict = {}
 VALIDATION_SEED = 4242
 VALIDATION_POSES = Path("data/novel_validation_poses.h5")
 
@@ -69,79 +68,75 @@ def trained_model(dataset: str, grasp_type: str, models_dir: Path, backbone):
     return model
 
 
-def _init(dataset: str, models_dir: str) -> None:
+def trial_worker(model_files: dict, backbone: str) -> dict:
+    """``setup`` of a trial worker (once per process): the backbone and the models, given
+    as their ``.npz`` bytes ({grasp type: bytes}) so that workers on other machines need
+    no copy of the models folder."""
     import torch
 
-    from drake_hiergrasp.features.model_io import load_model
     from drake_hiergrasp.perception.backbones import make_backbone
 
     torch.set_num_threads(1)
-    _WORKER["net"] = make_backbone()
-    _WORKER["models"] = {
-        t: load_model(Path(models_dir) / f"{t}.npz") for t in ("cylinder", "cuboid")
-    }
+    return {"net": make_backbone(backbone), "models": load_models(model_files)}
 
 
-def _run(job: dict) -> dict:
+def trial_job(state: dict, job: dict) -> dict:
+    """``work`` of a trial worker: one simulated trial (``run_trial``), its result as a
+    dict."""
     from drake_hiergrasp.scene.scenario import PlacedObject
     from drake_hiergrasp.trials import TrialConfig, demonstration_targets, run_trial
 
+    model = state["models"][job["type"]]
     cfg = TrialConfig(
         object_name=job["object"],
         pose=PlacedObject(**job["pose"]),
         method=job["method"],
         html=job.get("html", ""),
     )
+    if job.get("max_time"):
+        cfg.max_time = float(job["max_time"])
     if job["method"] == "oracle":
         from drake_hiergrasp.dataset.store import GraspDataset
 
         with GraspDataset.open(job["dataset"]) as ds:
             record = ds[ds.index_of(job["record"])]
-        cfg.oracle_targets = demonstration_targets(record, _WORKER["models"][job["type"]])
-    res = run_trial(cfg, _WORKER["models"][job["type"]], _WORKER["net"])
-    return job | {"result": res.as_dict()}
+        cfg.oracle_targets = demonstration_targets(record, model)
+    return run_trial(cfg, model, state["net"]).as_dict()
 
 
-def run_jobs(jobs: list[dict], workers: int, init_args: tuple) -> list[dict]:
-    """Runs the trials in ``workers`` processes. A trial that kills its process (a
-    simulation that aborts inside Drake) is recorded as failed rather than hanging the pool:
-    the trials caught in a broken pool are run again one process each."""
-    from concurrent.futures import ProcessPoolExecutor, as_completed
-    from concurrent.futures.process import BrokenProcessPool
-
-    from tqdm import tqdm
-
-    ctx = mp.get_context("spawn")
-    results, bar = [], tqdm(total=len(jobs), desc="trials")
-
-    def pool(n):
-        return ProcessPoolExecutor(n, mp_context=ctx, initializer=_init, initargs=init_args)
-
-    broken = []
-    with pool(workers) as ex:
-        futures = {ex.submit(_run, j): j for j in jobs}
-        for f in as_completed(futures):
-            try:
-                results.append(f.result())
-                bar.update()
-            except BrokenProcessPool:
-                broken.append(futures[f])
-    for job in broken:
-        with pool(1) as ex:
-            try:
-                results.append(ex.submit(_run, job).result())
-            except BrokenProcessPool:
-                results.append(job | {"result": _crashed(job)})
-        bar.update()
-    bar.close()
-    return results
+def job_id(job: dict) -> str:
+    """A trial's stable id: object, method and trial index."""
+    return f"{job['object']}/{job['method']}/{job['trial']}"
 
 
-def _crashed(job: dict) -> dict:
+def run_trials(
+    jobs: list[dict], runner, model_files: dict, backbone: str, signature: dict
+) -> list[dict]:
+    """Runs the trials with ``runner`` (``drake_hiergrasp.jobs``): each job with its
+    ``result``; a trial whose worker died on every attempt is a failed trial with the
+    reason, never missing."""
+    from drake_hiergrasp.jobs import Job, run_jobs
     from drake_hiergrasp.trials import TrialResult
 
-    reason = "simulation crashed: the trial's process died inside Drake"
-    return TrialResult(job["object"], job["method"], False, reason).as_dict()
+    outcomes = run_jobs(
+        [Job(job_id(j), j) for j in jobs],
+        trial_job,
+        runner,
+        setup=trial_worker,
+        shared=(model_files, backbone),
+        signature=signature,
+        desc="trials",
+    )
+    results = []
+    for j in jobs:
+        o = outcomes[job_id(j)]
+        if o.ok:
+            res = o.result
+        else:
+            reason = f"trial not run to the end: {o.error.splitlines()[0]}"
+            res = TrialResult(j["object"], j["method"], False, reason).as_dict()
+        results.append(j | {"result": res, "worker": {"host": o.host, "pid": o.pid}})
+    return results
 
 
 def jobs_from_dataset(dataset: str, per_object: int, html_dir: Path, methods=None) -> list[dict]:
@@ -183,8 +178,18 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
     ``argv`` (default: the process's)."""
     argv = argv_or_sys(argv)
     p = parser(__doc__, prog)
-    p.add_argument("--workers", type=int, default=2, help="parallel trial processes")
+    add_runner_options(p, workers=2)
     p.add_argument("--trials-per-object", type=int, default=5)
+    p.add_argument("--objects", nargs="*", default=None, help="only these novel objects")
+    p.add_argument(
+        "--methods", nargs="*", default=None, help="only these methods (hier-feat, point-cloud)"
+    )
+    p.add_argument(
+        "--max-time",
+        type=float,
+        default=None,
+        help="simulated seconds before a trial is called off (default: TrialConfig's)",
+    )
     p.add_argument("--models-dir", type=Path, default=Path("data/models"))
     p.add_argument("--html-dir", type=Path, default=Path("results/grasp_trials"))
     p.add_argument(
@@ -201,10 +206,15 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
         "grasp_trials_validation.*",
     )
     args = p.parse_args(argv)
+    import hashlib
+
     import torch
 
     from drake_hiergrasp.perception.backbones import make_backbone
 
+    flag = "oracle" if args.oracle else "validation" if args.validation else ""
+    stem = "grasp_trials" + (f"_{flag}" if flag else "")
+    runner = runner_from_args(args, args.out / f"{stem}.jsonl")
     torch.set_num_threads(2)
     args.models_dir.mkdir(parents=True, exist_ok=True)
     args.html_dir.mkdir(parents=True, exist_ok=True)
@@ -213,14 +223,26 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
     for t in ("cylinder", "cuboid"):
         trained_model(args.dataset, t, args.models_dir, net)
     learn_s = time.perf_counter() - t0
-    methods = ("oracle",) if args.oracle else None
+    methods = ("oracle",) if args.oracle else args.methods
     poses = args.dataset
     if args.validation:
         poses = str(validation_poses(VALIDATION_POSES))
         args.trials_per_object = 3
     jobs = jobs_from_dataset(poses, args.trials_per_object, args.html_dir, methods)
+    if args.objects is not None:
+        jobs = [j for j in jobs if j["object"] in args.objects]
+    for j in jobs:
+        j["max_time"] = args.max_time
+    model_files = {t: (args.models_dir / f"{t}.npz").read_bytes() for t in ("cylinder", "cuboid")}
+    signature = {
+        "experiment": stem,
+        "poses": poses,
+        "models": {t: hashlib.sha256(b).hexdigest()[:16] for t, b in model_files.items()},
+        "backbone": args.backbone,
+        "max_time": args.max_time,
+    }
     t1 = time.perf_counter()
-    results = run_jobs(jobs, args.workers, (args.dataset, str(args.models_dir)))
+    results = run_trials(jobs, runner, model_files, args.backbone, signature)
     trials_s = time.perf_counter() - t1
     results.sort(key=lambda j: (j["type"], j["object"], j["method"], j["trial"]))
 
@@ -259,9 +281,11 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
         "learning_s": learn_s,
         "trials_s": trials_s,
         "workers": args.workers,
+        "ran_on": runner.where,
         "paper": PAPER,
         "trial_results": results,
     }
+    rtf_all = result["realtime_factor"]
     lines = [
         "| object | type | " + " | ".join(methods) + " |",
         "|---|---|" + "---|" * len(methods),
@@ -294,14 +318,16 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
             "Failure reasons: "
             + "; ".join(f"{m}: {dict(v)}" for m, v in result["failure_reasons"].items()),
             "",
-            f"Realtime factor per trial (perception excluded): median "
-            f"{result['realtime_factor']['median']:.2f}, min {result['realtime_factor']['min']:.2f}. "
-            f"Trials took {trials_s / 60:.1f} min with {args.workers} workers "
+            "Realtime factor per trial (perception excluded): "
+            + (
+                f"median {rtf_all['median']:.2f}, min {rtf_all['min']:.2f}. "
+                if rtf
+                else "- (no trial simulated more than 1 s). "
+            )
+            + f"Trials took {trials_s / 60:.1f} min on {runner.where} "
             f"(+ {learn_s / 60:.1f} min learning the two models).",
         ]
     )
-    flag = "oracle" if args.oracle else "validation" if args.validation else ""
-    stem = "grasp_trials" + (f"_{flag}" if flag else "")
     write(args, stem, result, md, command("grasp_trials", argv, prog))
     return 0
 

@@ -28,13 +28,25 @@ from pathlib import Path
 
 import numpy as np
 
-from drake_hiergrasp.experiments.common import argv_or_sys, command, commit, parser, write
+from drake_hiergrasp.errors import HiergraspError
+from drake_hiergrasp.experiments.common import (
+    argv_or_sys,
+    command,
+    commit,
+    load_models,
+    model_bytes,
+    parser,
+    write,
+)
+from drake_hiergrasp.jobs import Runner, add_runner_options, runner_from_args
 from drake_hiergrasp.real_frames import (
     DEV_SOURCES,
     GRASP_TYPES,
     HELD_OUT,
+    by_frame,
+    draw_frame_rows,
+    evaluate_frame,
     real_targets,
-    run_benchmark,
     summarize,
 )
 
@@ -47,6 +59,56 @@ MARKED = Path(__file__).resolve().parent / "real_frames_targets.json"
 def marked_targets() -> dict:
     """The hand-marked boxes of ``MARKED``, by frame (``{"<source>/<frame>": ...}``)."""
     return json.loads(MARKED.read_text())["frames"]
+
+
+def frames_worker(model_files: dict, backbone: str, targets: list, root: str) -> dict:
+    """``setup`` of a real-frame worker (once per process): the backbone, the models (their
+    ``.npz`` bytes) and the targets by frame; the frames are read from ``root``."""
+    import torch
+
+    from drake_hiergrasp.perception.backbones import make_backbone
+
+    torch.set_num_threads(1)
+    return {
+        "net": make_backbone(backbone),
+        "models": load_models(model_files),
+        "targets": by_frame(targets),
+        "root": Path(root),
+    }
+
+
+def frame_job(state: dict, job: dict) -> dict:
+    """``work`` of a real-frame worker: the benchmark's rows of one frame."""
+    key = job["frame"]
+    rows = evaluate_frame(key, state["targets"][key], state["models"], state["net"], state["root"])
+    return {"rows": rows}
+
+
+def benchmark(targets, models, args, pictures, runner, signature=None) -> list[dict]:
+    """``run_benchmark`` with one job per frame on ``runner`` (``drake_hiergrasp.jobs``);
+    the pictures are drawn here, as each frame's rows arrive."""
+    from drake_hiergrasp.jobs import Job, run_jobs
+
+    keys = list(by_frame(targets))
+    model_files = {t: model_bytes(m) for t, m in models.items()}
+    out = run_jobs(
+        [Job(k, {"frame": k}) for k in keys],
+        frame_job,
+        runner,
+        setup=frames_worker,
+        shared=(model_files, args.backbone, targets, str(args.data)),
+        signature=signature,
+        desc="real frames",
+    )
+    rows = []
+    for k in keys:
+        o = out[k]
+        if not o.ok:
+            raise HiergraspError(f"real frame {k} failed: {o.error.splitlines()[0]}")
+        rows += o.result["rows"]
+        if pictures is not None:
+            draw_frame_rows(pictures, args.data, k, o.result["rows"])
+    return rows
 
 
 def _rate(rows, key="plausible") -> str:
@@ -73,7 +135,11 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
         help="also learn from the posed deepim_demo targets as real demonstrations "
         "('hiergrasp demos import'), leaving out each deepim_demo frame's own",
     )
+    add_runner_options(p, workers=0)
     args = p.parse_args(argv)
+    import dataclasses
+    import hashlib
+
     import torch
 
     from drake_hiergrasp.dataset.store import GraspDataset
@@ -82,6 +148,7 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
     from drake_hiergrasp.perception.backbones import make_backbone
 
     code = commit()  # the code this run imports, whatever is committed meanwhile
+    runner: Runner = runner_from_args(args, args.out / f"{args.stem}.jsonl")
     torch.set_num_threads(2)
     net = make_backbone(args.backbone)
     t0 = time.perf_counter()
@@ -123,10 +190,13 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
         for f in sorted(set(frame_of.values())):
             models = learn([r for r in real if frame_of[r.object_name] != f])
             fold = [t for t in targets if t.source == "deepim_demo" and t.frame == f]
-            rows += run_benchmark(fold, models, net, args.data, pictures)
+            # Each fold has its own models: no results file to resume from.
+            rows += benchmark(
+                fold, models, args, pictures, dataclasses.replace(runner, results=None)
+            )
         models = learn(real)
         others = [t for t in targets if t.source != "deepim_demo"]
-        rows += run_benchmark(others, models, net, args.data, pictures)
+        rows += benchmark(others, models, args, pictures, dataclasses.replace(runner, results=None))
         learn_s = eval_s = time.perf_counter() - t0
     else:
         if args.models_dir is not None:
@@ -137,7 +207,13 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
             models = learn()
         learn_s = time.perf_counter() - t0
         t1 = time.perf_counter()
-        rows = run_benchmark(targets, models, net, args.data, pictures)
+        signature = {
+            "data": str(args.data),
+            "models": {
+                t: hashlib.sha256(model_bytes(m)).hexdigest()[:16] for t, m in models.items()
+            },
+        }
+        rows = benchmark(targets, models, args, pictures, runner, signature)
         eval_s = time.perf_counter() - t1
     result = {"commit": code} | summarize(rows)
     result |= {"real_demonstrations": len(real), "learning_s": learn_s, "evaluation_s": eval_s}

@@ -48,6 +48,9 @@ class Evaluator:
     config: FeatureConfig = field(default_factory=FeatureConfig)
     perception: PerceptionConfig = field(default_factory=PerceptionConfig)
     progress: bool = True
+    workers: int | None = None
+    """Processes for learning's per-record work (None: ``parallel.default_workers()``; 1
+    where the folds themselves run in parallel, ``drake_hiergrasp.jobs``)."""
     tracers: dict = field(default_factory=dict)
     _records: dict = field(default_factory=dict)
 
@@ -57,7 +60,9 @@ class Evaluator:
         return self._records[i]
 
     def learner(self) -> FeatureLearner:
-        return FeatureLearner(self.backbone, self.config, self.perception, self.tracers)
+        return FeatureLearner(
+            self.backbone, self.config, self.perception, self.tracers, workers=self.workers
+        )
 
     def errors(self, model, indices: list[int]) -> list[dict]:
         """Per record: error (m) of each end effector, or None when no grasp was found."""
@@ -84,51 +89,78 @@ class Evaluator:
             out.append(err)
         return out
 
+    def cv_folds(self) -> list[tuple[str, str]]:
+        """The cross-validation's folds: (grasp type, held-out object), in order."""
+        return [
+            (t, name)
+            for t in ("cylinder", "cuboid")
+            for name in self.ds.objects(split="single", grasp_type=t)
+        ]
+
+    def cv_fold(self, method: str, grasp_type: str, name: str) -> dict:
+        """One fold: learn from the other objects of ``grasp_type``, test on ``name``'s
+        single-object records; its error summary."""
+        train = [
+            self.record(i)
+            for i in self.ds.select(grasp_type=grasp_type, split="single", exclude_object=name)
+        ]
+        model = self.learner().learn(train, method)
+        errs = self.errors(model, self.ds.select(object_name=name, split="single"))
+        return _summarise(errs) | {"type": grasp_type}
+
     def cross_validation(self, method: str = "hier-feat") -> dict:
         """Leave one object out: train on the other objects of its type, test on its
         single-object records."""
         t0 = time.perf_counter()
-        per_object, average = {}, {}
-        for grasp_type in ("cylinder", "cuboid"):
-            objects = self.ds.objects(split="single", grasp_type=grasp_type)
-            for name in tqdm(objects, desc=f"{method} CV {grasp_type}", disable=not self.progress):
-                train = [
-                    self.record(i)
-                    for i in self.ds.select(
-                        grasp_type=grasp_type, split="single", exclude_object=name
-                    )
-                ]
-                model = self.learner().learn(train, method)
-                errs = self.errors(model, self.ds.select(object_name=name, split="single"))
-                per_object[name] = _summarise(errs) | {"type": grasp_type}
-            rows = [per_object[n] for n in objects]
-            keys = EFFECTORS + ((HAND_FROM_TIPS,) if all(HAND_FROM_TIPS in r for r in rows) else ())
-            average[grasp_type] = {e: float(np.nanmean([r[e] for r in rows])) for e in keys}
-            average[grasp_type]["no_grasp"] = int(sum(r["no_grasp"] for r in rows))
-        return {
-            "method": method,
-            "per_object": per_object,
-            "average": average,
-            "seconds": time.perf_counter() - t0,
+        folds = self.cv_folds()
+        per_object = {
+            name: self.cv_fold(method, t, name)
+            for t, name in tqdm(folds, desc=f"{method} CV", disable=not self.progress)
         }
+        return cv_summary(method, per_object, folds) | {"seconds": time.perf_counter() - t0}
+
+    def clutter_cases(self, method: str, grasp_type: str, criteria: ClutterCriteria) -> list:
+        """Train on all single-object records of ``grasp_type``, test on its clutter
+        scenes: one case per scene (its errors and ``success``)."""
+        train = [self.record(i) for i in self.ds.select(grasp_type=grasp_type, split="single")]
+        model = self.learner().learn(train, method)
+        cases = []
+        for err in self.errors(model, self.ds.select(grasp_type=grasp_type, split="clutter")):
+            ok = (
+                "failed" not in err
+                and err["thumb_tip"] < criteria.finger
+                and err["index_tip"] < criteria.finger
+                and err["hand_frame"] < criteria.hand
+            )
+            cases.append(err | {"success": bool(ok)})
+        return cases
 
     def clutter(self, method: str = "hier-feat", criteria: ClutterCriteria | None = None) -> dict:
         """Train on all single-object records of a type, test on its clutter scenes."""
         criteria = criteria or ClutterCriteria()
-        failures, cases = 0, []
-        for grasp_type in ("cylinder", "cuboid"):
-            train = [self.record(i) for i in self.ds.select(grasp_type=grasp_type, split="single")]
-            model = self.learner().learn(train, method)
-            for err in self.errors(model, self.ds.select(grasp_type=grasp_type, split="clutter")):
-                ok = (
-                    "failed" not in err
-                    and err["thumb_tip"] < criteria.finger
-                    and err["index_tip"] < criteria.finger
-                    and err["hand_frame"] < criteria.hand
-                )
-                failures += not ok
-                cases.append(err | {"success": bool(ok)})
-        return {"method": method, "failures": failures, "total": len(cases), "cases": cases}
+        cases = [c for t in ("cylinder", "cuboid") for c in self.clutter_cases(method, t, criteria)]
+        return clutter_summary(method, cases)
+
+
+def cv_summary(method: str, per_object: dict, folds: list[tuple[str, str]]) -> dict:
+    """Table I's figures from the folds' summaries (``Evaluator.cv_fold``): per object, and
+    averaged over the objects of each grasp type."""
+    average = {}
+    for grasp_type in ("cylinder", "cuboid"):
+        rows = [per_object[n] for t, n in folds if t == grasp_type]
+        if not rows:
+            continue
+        keys = EFFECTORS + ((HAND_FROM_TIPS,) if all(HAND_FROM_TIPS in r for r in rows) else ())
+        average[grasp_type] = {e: float(np.nanmean([r[e] for r in rows])) for e in keys}
+        average[grasp_type]["no_grasp"] = int(sum(r["no_grasp"] for r in rows))
+    per_object = {n: per_object[n] for _, n in folds}
+    return {"method": method, "per_object": per_object, "average": average}
+
+
+def clutter_summary(method: str, cases: list[dict]) -> dict:
+    """Table II's clutter figures from the cases (``Evaluator.clutter_cases``)."""
+    failures = sum(not c["success"] for c in cases)
+    return {"method": method, "failures": failures, "total": len(cases), "cases": cases}
 
 
 def _summarise(errs: list[dict]) -> dict:
