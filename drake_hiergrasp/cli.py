@@ -203,9 +203,35 @@ def dataset() -> None:
     "realism change off); default file data/r2_grasps_paper.h5.",
 )
 @click.option("--force", is_flag=True, help="Replace an existing dataset file.")
-def dataset_build(small: bool, out: Path | None, seed: int, force: bool, paper: bool) -> None:
+@click.option(
+    "--workers",
+    type=click.IntRange(0),
+    default=0,
+    show_default=True,
+    help="Worker processes making the records (0: this process); with --ray the local Ray "
+    "runtime's CPUs (0: all).",
+)
+@click.option("--ray", "use_ray", is_flag=True, help="Make the records as tasks of a local Ray.")
+@click.option(
+    "--ray-address",
+    default=None,
+    metavar="auto|HOST:PORT",
+    help="Make the records on this Ray cluster (implies --ray).",
+)
+def dataset_build(
+    small: bool,
+    out: Path | None,
+    seed: int,
+    force: bool,
+    paper: bool,
+    workers: int = 0,
+    use_ray: bool = False,
+    ray_address: str | None = None,
+) -> None:
     """Render scenes and solve demonstrated grasps: 120 single-object records (12 objects
-    x 10), 24 cluttered scenes and 50 novel-object scenes."""
+    x 10), 24 cluttered scenes and 50 novel-object scenes. With --workers, --ray or
+    --ray-address each record is made from a cold IK start (such builds agree with each
+    other record for record; a build in this process may differ in a few IK solutions)."""
     from drake_hiergrasp.dataset.generate import (
         DatasetConfig,
         generate,
@@ -222,7 +248,10 @@ def dataset_build(small: bool, out: Path | None, seed: int, force: bool, paper: 
     out = out or default
     if out.is_dir():
         raise UsageError(f"--out {out} is a folder; give the dataset file to write (.h5)")
-    summary = generate(config, out, overwrite=force)
+    from drake_hiergrasp.jobs import Runner
+
+    runner = Runner(workers=workers, ray=use_ray or bool(ray_address), ray_address=ray_address)
+    summary = generate(config, out, overwrite=force, runner=runner)
     click.echo(
         f"wrote {summary['records']} records to {summary['path']} in "
         f"{summary['seconds']:.0f} s (IK solved on the first try for "

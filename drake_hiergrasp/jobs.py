@@ -21,6 +21,7 @@ No Drake or torch here; Ray is imported only when asked for.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import multiprocessing as mp
 import os
@@ -287,13 +288,18 @@ def run_jobs(
     shared: tuple = (),
     signature: dict | None = None,
     desc: str = "jobs",
+    json_results: bool = True,
 ) -> dict[str, Outcome]:
     """Runs every job once (see the module docstring); the outcomes by job id, in the
     order of ``jobs``. ``signature`` (JSON-able) names the settings the results file's
-    jobs were run with; ``resume`` refuses a file written with another one."""
+    jobs were run with; ``resume`` refuses a file written with another one.
+    ``json_results`` False: results are objects (dataset records), passed on as they are,
+    with no results file."""
     from tqdm import tqdm
 
     runner = runner or Runner()
+    if not json_results:
+        runner = dataclasses.replace(runner, results=None, resume=False)
     ids = [j.id for j in jobs]
     if len(set(ids)) != len(ids):
         dup = sorted({i for i in ids if ids.count(i) > 1})
@@ -307,7 +313,8 @@ def run_jobs(
 
     def finished(o: Outcome) -> None:
         # Through JSON, as a resumed run reads it back: every mode gives the same types.
-        o.result = None if o.result is None else json.loads(_dumps(o.result))
+        if json_results and o.result is not None:
+            o.result = json.loads(_dumps(o.result))
         outcomes[o.id] = o
         log.append(o)
         bar.update()
@@ -407,7 +414,9 @@ def _run_ray(jobs, work, setup, key, shared, runner: Runner, finished) -> None:
     shared_ref = ray.put(shared)
     running = {task.remote(work, setup, key, [shared_ref], j.id, j.payload): j for j in jobs}
     while running:
-        done, _ = ray.wait(list(running), num_returns=1)
+        # Whatever is ready within a moment, in one call (one call per result would cost
+        # the driver O(jobs) each time).
+        done, _ = ray.wait(list(running), num_returns=len(running), timeout=0.2)
         for ref in done:
             job = running.pop(ref)
             try:

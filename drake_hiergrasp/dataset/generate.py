@@ -557,8 +557,50 @@ def r2_joint_positions(plant, model, context) -> tuple[list[str], np.ndarray]:
     return names, np.array(values)
 
 
-def generate(config: DatasetConfig, path, overwrite: bool = False, progress: bool = True) -> dict:
-    """Builds the dataset file; returns a summary (counts, IK first-try rate)."""
+def record_worker(config: DatasetConfig) -> DatasetGenerator:
+    """``setup`` of a dataset worker (``drake_hiergrasp.jobs``): a generator, once per
+    process."""
+    return DatasetGenerator(config)
+
+
+def record_job(gen: DatasetGenerator, job: dict) -> dict:
+    """``work`` of a dataset worker: one record, made from a cold start (no IK warm start
+    from the records this worker made before, so a record does not depend on which worker
+    made it)."""
+    gen.warm.clear()
+    n = len(gen.first_try)
+    record = gen.make_record(_Job(**job))
+    return {"record": record, "first_try": gen.first_try[n:]}
+
+
+def _made_elsewhere(config: DatasetConfig, jobs: list[_Job], runner, progress: bool):
+    """The records of ``jobs`` made on ``runner``'s workers (local processes or Ray), in
+    order, and the IK first-try flags."""
+    from drake_hiergrasp.jobs import Job, run_jobs
+
+    out = run_jobs(
+        [Job(f"{j.split}/{j.target}/{j.index}", dataclasses.asdict(j)) for j in jobs],
+        record_job,
+        dataclasses.replace(runner, progress=progress),
+        setup=record_worker,
+        shared=(config,),
+        desc="dataset",
+        json_results=False,
+    )
+    failed = [o for o in out.values() if not o.ok]
+    if failed:
+        raise SceneError(f"dataset record {failed[0].id} failed: {failed[0].error}")
+    first_try = [f for o in out.values() for f in o.result["first_try"]]
+    return (o.result["record"] for o in out.values()), first_try
+
+
+def generate(
+    config: DatasetConfig, path, overwrite: bool = False, progress: bool = True, runner=None
+) -> dict:
+    """Builds the dataset file; returns a summary (counts, IK first-try rate). ``runner``
+    (``drake_hiergrasp.jobs.Runner``; None: here, one record after the other) makes the
+    records in worker processes or on Ray; each record is then made from a cold IK start,
+    so such a build equals the other such builds, not necessarily this process's."""
     import time
     from pathlib import Path
 
@@ -567,12 +609,19 @@ def generate(config: DatasetConfig, path, overwrite: bool = False, progress: boo
             f"dataset {path} already exists; choose another path or pass --force to replace it"
         )
     jobs = plan_jobs(config)
-    gen = DatasetGenerator(config)
     t0 = time.perf_counter()
+    if runner is not None and (runner.ray or runner.workers > 0):
+        records, first_try = _made_elsewhere(config, jobs, runner, progress)
+    else:
+        gen = DatasetGenerator(config)
+        first_try = gen.first_try
+        records = (
+            gen.make_record(job)
+            for job in tqdm(jobs, desc="dataset", unit="record", disable=not progress)
+        )
     writer = None
     try:
-        for job in tqdm(jobs, desc="dataset", unit="record", disable=not progress):
-            record = gen.make_record(job)
+        for record in records:
             if writer is None:
                 writer = DatasetWriter(
                     path,
@@ -595,7 +644,7 @@ def generate(config: DatasetConfig, path, overwrite: bool = False, progress: boo
         "path": str(out),
         "records": len(jobs),
         "seconds": seconds,
-        "ik_first_try_rate": float(np.mean(gen.first_try)) if gen.first_try else 0.0,
+        "ik_first_try_rate": float(np.mean(first_try)) if first_try else 0.0,
     }
 
 

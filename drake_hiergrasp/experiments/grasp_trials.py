@@ -11,7 +11,9 @@ the dataset was built), by both methods: the same poses for both. The head camer
 the scene, the diagram perceives, pre-shapes, closes and lifts; a trial succeeds when the
 object ends at least 10 cm higher and still in the hand 2 s after the lift.
 Writes experiments/results/grasp_trials.{json,md} and one meshcat HTML per object (its
-first hier-feat trial) to results/grasp_trials/.
+first hier-feat trial) to results/grasp_trials/. The trials are jobs of
+``drake_hiergrasp.jobs`` (``--workers``, ``--ray``, ``--ray-address``): each trial's outcome
+is appended to grasp_trials.jsonl as it arrives, and ``--resume`` skips those that have one.
 """
 
 from __future__ import annotations
