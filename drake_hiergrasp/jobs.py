@@ -181,11 +181,20 @@ def _call(work: Callable, state: Any, job_id: str, payload: dict) -> dict:
     return base | {"ok": True, "result": result, "seconds": time.perf_counter() - t0}
 
 
+_SETUP_ERRORS: dict[str, str] = {}
+"""Per local worker process: why ``setup`` failed, by setup key."""
+
+
 def _pool_init(setup: Callable | None, key: str, shared: tuple) -> None:
-    _state(setup, key, lambda: shared)
+    try:
+        _state(setup, key, lambda: shared)
+    except Exception as e:  # reported with each job, rather than as a dead pool
+        _SETUP_ERRORS[key] = f"setup failed: {type(e).__name__}: {e}"
 
 
 def _pool_call(work: Callable, setup: Callable | None, key: str, job_id: str, payload: dict):
+    if key in _SETUP_ERRORS:
+        return {"id": job_id, "ok": False, "error": _SETUP_ERRORS[key], "pid": os.getpid()}
     return _call(work, _STATE.get(key) if setup is not None else None, job_id, payload)
 
 

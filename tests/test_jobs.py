@@ -135,3 +135,14 @@ def test_resume_skips_finished_jobs_and_refuses_other_settings(tmp_path):
 def test_job_ids_must_be_unique():
     with pytest.raises(ValueError, match="repeated: a"):
         run_jobs([Job("a", {}), Job("a", {})], probe, Runner(workers=0))
+
+
+def test_a_failing_setup_is_each_jobs_error_not_a_dead_worker(tmp_path):
+    jobs = _jobs(tmp_path, n=2, seconds=0)
+    out = run_jobs(jobs, probe, Runner(workers=1, progress=False), _no_models, ())
+    assert all(not o.ok and o.attempts == 1 for o in out.values())
+    assert out["j0"].error == "setup failed: FileNotFoundError: no models in /nowhere"
+
+
+def _no_models():
+    raise FileNotFoundError("no models in /nowhere")
