@@ -394,13 +394,24 @@ def ray_init(runner: Runner) -> None:
     """Connects to ``runner.ray_address``, or starts a local Ray runtime with
     ``runner.workers`` CPUs (all when 0), without the dashboard or usage reports. A
     runtime already connected (a test's, or a caller's) is kept."""
-    import ray
+    try:
+        import ray
+    except ModuleNotFoundError as e:
+        raise UsageError(
+            "--ray needs Ray: install the extra with .venv/bin/pip install -e '.[ray]'"
+        ) from e
 
     if ray.is_initialized():
         return
     os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
     if runner.ray_address:
-        ray.init(address=runner.ray_address, log_to_driver=False)
+        try:
+            ray.init(address=runner.ray_address, log_to_driver=False)
+        except ConnectionError as e:
+            raise UsageError(
+                f"--ray-address {runner.ray_address}: no Ray cluster answers there ({e}); "
+                "start one with 'ray start --head' or give its HOST:PORT"
+            ) from e
     else:
         ray.init(
             num_cpus=runner.workers or None,
