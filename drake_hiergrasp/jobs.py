@@ -424,10 +424,10 @@ def ray_init(runner: Runner) -> None:
 def _run_ray(jobs, work, setup, key, shared, runner: Runner, finished) -> None:
     """Ray tasks with ``max_retries`` (Ray reruns a task whose worker died); the shared
     inputs go to the object store once."""
+    ray_init(runner)  # first: it says what to do when Ray is missing
     import ray
     from ray.exceptions import RayTaskError
 
-    ray_init(runner)
     task = ray.remote(
         num_cpus=runner.cpus_per_job, max_retries=runner.max_retries, retry_exceptions=False
     )(_ray_call)
