@@ -203,9 +203,35 @@ def dataset() -> None:
     "realism change off); default file data/r2_grasps_paper.h5.",
 )
 @click.option("--force", is_flag=True, help="Replace an existing dataset file.")
-def dataset_build(small: bool, out: Path | None, seed: int, force: bool, paper: bool) -> None:
+@click.option(
+    "--workers",
+    type=click.IntRange(0),
+    default=0,
+    show_default=True,
+    help="Worker processes making the records (0: this process); with --ray the local Ray "
+    "runtime's CPUs (0: all).",
+)
+@click.option("--ray", "use_ray", is_flag=True, help="Make the records as tasks of a local Ray.")
+@click.option(
+    "--ray-address",
+    default=None,
+    metavar="auto|HOST:PORT",
+    help="Make the records on this Ray cluster (implies --ray).",
+)
+def dataset_build(
+    small: bool,
+    out: Path | None,
+    seed: int,
+    force: bool,
+    paper: bool,
+    workers: int = 0,
+    use_ray: bool = False,
+    ray_address: str | None = None,
+) -> None:
     """Render scenes and solve demonstrated grasps: 120 single-object records (12 objects
-    x 10), 24 cluttered scenes and 50 novel-object scenes."""
+    x 10), 24 cluttered scenes and 50 novel-object scenes. With --workers, --ray or
+    --ray-address each record is made from a cold IK start (such builds agree with each
+    other record for record; a build in this process may differ in a few IK solutions)."""
     from drake_hiergrasp.dataset.generate import (
         DatasetConfig,
         generate,
@@ -222,7 +248,10 @@ def dataset_build(small: bool, out: Path | None, seed: int, force: bool, paper: 
     out = out or default
     if out.is_dir():
         raise UsageError(f"--out {out} is a folder; give the dataset file to write (.h5)")
-    summary = generate(config, out, overwrite=force)
+    from drake_hiergrasp.jobs import Runner
+
+    runner = Runner(workers=workers, ray=use_ray or bool(ray_address), ray_address=ray_address)
+    summary = generate(config, out, overwrite=force, runner=runner)
     click.echo(
         f"wrote {summary['records']} records to {summary['path']} in "
         f"{summary['seconds']:.0f} s (IK solved on the first try for "
@@ -396,29 +425,39 @@ def train(
     )
 
 
-@cli.command()
-@click.argument("what", type=click.Choice(["cv", "compare"]))
-@dataset_option
-@click.option("--locate-at", default="image", show_default=True)
-@click.option(
-    "--out", type=click.Path(path_type=Path), default=Path("experiments/results"), show_default=True
+@cli.command(
+    context_settings={
+        "ignore_unknown_options": True,
+        "allow_interspersed_args": False,
+        "help_option_names": [],
+    },
+    add_help_option=False,
 )
-def evaluate(what: str, dataset_path: Path, locate_at: str, out: Path) -> None:
-    """Run the paper's Table I ('cv') or Table II ('compare') experiment."""
-    import runpy
+@click.argument("what", required=False)
+@click.argument("args", nargs=-1, type=click.UNPROCESSED)
+@click.pass_context
+def evaluate(ctx: click.Context, what: str | None, args: tuple[str, ...]) -> None:
+    """Run an experiment: 'cv' (Table I), 'compare' (Table II), 'trials' (Table III),
+    'cuboid-errors', 'layer-mapping', 'real-frames', 'real-frames-ablation'. Options after
+    the name go to the experiment ('hiergrasp evaluate cv --help' lists them); results go
+    to experiments/results/ of the working directory unless --out says otherwise."""
+    from drake_hiergrasp import experiments
 
-    script = {"cv": "cross_validation.py", "compare": "comparison.py"}[what]
-    path = Path(__file__).resolve().parents[1] / "experiments" / script
-    sys.argv = [
-        str(path),
-        "--dataset",
-        str(dataset_path),
-        "--locate-at",
-        locate_at,
-        "--out",
-        str(out),
-    ]
-    runpy.run_path(str(path), run_name="__main__")
+    if what is None or what in ("-h", "--help"):
+        click.echo(ctx.get_help())
+        click.echo("\nExperiments:")
+        for name, module in experiments.EXPERIMENTS.items():
+            click.echo(f"  {name:22s} drake_hiergrasp.experiments.{module}")
+        return
+    if experiments.module_name(what) is None:
+        raise UsageError(
+            f"no experiment {what!r}; choose one of {', '.join(experiments.EXPERIMENTS)}"
+        )
+    try:
+        rc = experiments.run(what, list(args))
+    except SystemExit as e:  # argparse: --help (0) or a bad option (2, already printed)
+        rc = e.code if isinstance(e.code, int) else (0 if e.code is None else 2)
+    ctx.exit(rc)
 
 
 @cli.command()

@@ -55,17 +55,47 @@ def module_file(name: str) -> Path | None:
     return None
 
 
-def loaded_code() -> dict[str, str]:
-    """{module: fingerprint} for every module of the package loaded in this process: the
-    code a result written now was computed with."""
-    out = {}
-    for name in sorted(sys.modules):
-        if name != PACKAGE and not name.startswith(PACKAGE + "."):
+def _imported(name: str, path: Path) -> set[str]:
+    """The package's modules that module ``name`` imports anywhere (inside functions too),
+    with the packages above them (whose ``__init__`` runs first)."""
+    found = set()
+    is_package = path.name == "__init__.py"
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.ImportFrom):
+            base = node.module or ""
+            if node.level:  # relative to the importer's package
+                parts = name.split(".")[: len(name.split(".")) - node.level + is_package]
+                base = ".".join([*parts, base] if base else parts)
+            targets = [base] + [f"{base}.{a.name}" for a in node.names]
+        elif isinstance(node, ast.Import):
+            targets = [a.name for a in node.names]
+        else:
+            continue
+        for target in targets:
+            parts = target.split(".")
+            if parts[0] == PACKAGE:
+                found.update(".".join(parts[:i]) for i in range(1, len(parts) + 1))
+    return {m for m in found if module_file(m) is not None}
+
+
+def code_of(*modules: str) -> dict[str, str]:
+    """{module: fingerprint} for ``modules`` and every module of the package they import,
+    directly or not (found in the source, so imports inside functions and in worker
+    processes count): the code a result computed by them depends on."""
+    todo, seen = [m for m in modules if module_file(m) is not None], {}
+    while todo:
+        name = todo.pop()
+        if name in seen:
             continue
         path = module_file(name)
-        if path is not None and path.is_file():
-            out[name] = source_fingerprint(path.read_text())
-    return out
+        seen[name] = source_fingerprint(path.read_text())
+        todo.extend(_imported(name, path) - seen.keys())
+    return dict(sorted(seen.items()))
+
+
+def loaded_code() -> dict[str, str]:
+    """``code_of`` every module of the package loaded in this process."""
+    return code_of(*(n for n in sys.modules if n == PACKAGE or n.startswith(PACKAGE + ".")))
 
 
 @dataclass(frozen=True)

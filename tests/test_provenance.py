@@ -18,7 +18,7 @@ def f(x):
 
 
 def test_fingerprint_ignores_docstrings_comments_and_formatting():
-    reformatted = 'def f(x):\n    return 2*x\n'
+    reformatted = "def f(x):\n    return 2*x\n"
     assert source_fingerprint(CODE) == source_fingerprint(reformatted)
     assert source_fingerprint(CODE) != source_fingerprint(CODE.replace("2 * x", "3 * x"))
 
