@@ -22,6 +22,8 @@ import time
 from collections import defaultdict
 from pathlib import Path
 
+import numpy as np
+
 from drake_hiergrasp.experiments.common import argv_or_sys, command, load_models, parser, write
 from drake_hiergrasp.jobs import add_runner_options, runner_from_args
 
@@ -31,26 +33,44 @@ PAPER = {
 }
 VALIDATION_SEED = 4242
 VALIDATION_POSES = Path("data/novel_validation_poses.h5")
+DEVELOPMENT_SEEDS = (2017, VALIDATION_SEED)
+"""Pose seeds that were looked at while choosing the controller's defaults and the
+experiments' settings: the dataset's own novel poses (seed 2017) and the validation check's
+(seed 4242). Results on them are development results."""
+TEST_SEEDS = (7001, 7002, 7003)
+"""Pose seeds for reporting Table III (``--test``): fixed before any of them was run, never
+used to choose anything. A change is measured on them once."""
 
 
-def validation_poses(path: Path) -> Path:
-    """Novel-object scenes at poses the controller defaults were not chosen on: the
-    dataset generator's ``novel`` split alone, with another seed (about 30 s to make)."""
+def novel_poses(seed: int, per_object: int, path: Path) -> Path:
+    """Novel-object scenes at ``per_object`` random resting poses per object, drawn with
+    ``seed``: the dataset generator's ``novel`` split alone (made once, kept at ``path``)."""
     from drake_hiergrasp.dataset.generate import DatasetConfig, generate
 
     if not path.exists():
-        print(f"generating the validation poses into {path} ...", flush=True)
+        print(f"generating the poses of seed {seed} into {path} ...", flush=True)
         path.parent.mkdir(parents=True, exist_ok=True)
         generate(
             DatasetConfig(
-                seed=VALIDATION_SEED,
+                seed=seed,
                 records_per_object=0,
                 clutter_per_type=0,
-                novel_per_object=3,
+                novel_per_object=per_object,
             ),
             path,
         )
     return path
+
+
+def validation_poses(path: Path) -> Path:
+    """Novel-object scenes at poses the controller defaults were not chosen on (3 per
+    object, seed ``VALIDATION_SEED``)."""
+    return novel_poses(VALIDATION_SEED, 3, path)
+
+
+def test_poses(seed: int) -> Path:
+    """The test poses of ``seed``: 5 per novel object, in ``data/novel_test_poses_<seed>.h5``."""
+    return novel_poses(seed, 5, Path(f"data/novel_test_poses_{seed}.h5"))
 
 
 def trained_model(dataset: str, grasp_type: str, models_dir: Path, backbone):
@@ -108,8 +128,39 @@ def trial_job(state: dict, job: dict) -> dict:
 
 
 def job_id(job: dict) -> str:
-    """A trial's stable id: object, method and trial index."""
-    return f"{job['object']}/{job['method']}/{job['trial']}"
+    """A trial's stable id: (pose seed,) object, method and trial index."""
+    seed = f"{job['seed']}/" if "seed" in job else ""
+    return f"{seed}{job['object']}/{job['method']}/{job['trial']}"
+
+
+def summarize(results: list[dict]) -> dict:
+    """Successes per object and method, success rates (all, per grasp type) and failure
+    reasons of trial results."""
+    objects: dict = defaultdict(lambda: defaultdict(int))
+    per_type: dict = defaultdict(lambda: defaultdict(list))
+    reasons: dict = defaultdict(lambda: defaultdict(int))
+    for j in results:
+        r = j["result"]
+        objects[j["object"]][j["method"]] += int(r["success"])
+        per_type[j["type"]][j["method"]].append(r["success"])
+        if not r["success"]:
+            reasons[j["method"]][r["reason"].split(":")[0]] += 1
+    methods = [
+        m for m in ("point-cloud", "hier-feat", "oracle") if any(j["method"] == m for j in results)
+    ]
+    return {
+        "methods": methods,
+        "objects": {o: dict(v) for o, v in objects.items()},
+        "success_rate": {
+            m: sum(sum(per_type[t][m]) for t in per_type)
+            / max(1, sum(len(per_type[t][m]) for t in per_type))
+            for m in methods
+        },
+        "success_rate_by_type": {
+            t: {m: sum(v[m]) / max(1, len(v[m])) for m in methods} for t, v in per_type.items()
+        },
+        "failure_reasons": {m: dict(v) for m, v in reasons.items()},
+    }
 
 
 def run_trials(
@@ -208,14 +259,47 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
         f"{VALIDATION_SEED}, generated into {VALIDATION_POSES} if missing); writes "
         "grasp_trials_validation.*",
     )
+    p.add_argument(
+        "--test",
+        action="store_true",
+        help="report Table III on the test poses: 5 random poses per novel object for each "
+        f"test seed ({', '.join(map(str, TEST_SEEDS))}; generated into "
+        "data/novel_test_poses_<seed>.h5 if missing); writes grasp_trials_test.*",
+    )
+    p.add_argument(
+        "--seeds",
+        type=int,
+        nargs="+",
+        default=None,
+        help="with --test: these pose seeds in place of the test seeds (never a development "
+        f"seed: {', '.join(map(str, DEVELOPMENT_SEEDS))})",
+    )
     args = p.parse_args(argv)
+    if sum((args.oracle, args.validation, args.test)) > 1:
+        p.error("--oracle, --validation and --test are different runs: give one")
+    if args.seeds and not args.test:
+        p.error("--seeds goes with --test")
+    seeds = tuple(args.seeds or TEST_SEEDS) if args.test else ()
+    if set(seeds) & set(DEVELOPMENT_SEEDS):
+        p.error(
+            f"seeds {sorted(set(seeds) & set(DEVELOPMENT_SEEDS))} are development seeds "
+            "(looked at while choosing settings); test on others"
+        )
     import hashlib
 
     import torch
 
     from drake_hiergrasp.perception.backbones import make_backbone
 
-    flag = "oracle" if args.oracle else "validation" if args.validation else ""
+    flag = (
+        "oracle"
+        if args.oracle
+        else "validation"
+        if args.validation
+        else "test"
+        if args.test
+        else ""
+    )
     stem = "grasp_trials" + (f"_{flag}" if flag else "")
     runner = runner_from_args(args, args.out / f"{stem}.jsonl")
     torch.set_num_threads(2)
@@ -231,7 +315,14 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
     if args.validation:
         poses = str(validation_poses(VALIDATION_POSES))
         args.trials_per_object = 3
-    jobs = jobs_from_dataset(poses, args.trials_per_object, args.html_dir, methods)
+    if args.test:
+        args.trials_per_object = 5
+        jobs, poses = [], [str(test_poses(seed)) for seed in seeds]
+        for seed, path in zip(seeds, poses):
+            for j in jobs_from_dataset(path, 5, args.html_dir / f"seed_{seed}", methods):
+                jobs.append(j | {"seed": seed})
+    else:
+        jobs = jobs_from_dataset(poses, args.trials_per_object, args.html_dir, methods)
     if args.objects is not None:
         jobs = [j for j in jobs if j["object"] in args.objects]
     for j in jobs:
@@ -249,34 +340,14 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
     trials_s = time.perf_counter() - t1
     results.sort(key=lambda j: (j["type"], j["object"], j["method"], j["trial"]))
 
-    objects: dict = defaultdict(lambda: defaultdict(int))
-    per_type: dict = defaultdict(lambda: defaultdict(list))
-    reasons: dict = defaultdict(lambda: defaultdict(int))
-    rtf = []
-    for j in results:
-        r = j["result"]
-        objects[j["object"]][j["method"]] += int(r["success"])
-        per_type[j["type"]][j["method"]].append(r["success"])
-        if not r["success"]:
-            reasons[j["method"]][r["reason"].split(":")[0]] += 1
-        if r["sim_time"] > 1:
-            rtf.append(r["realtime_factor"])
+    rtf = [j["result"]["realtime_factor"] for j in results if j["result"]["sim_time"] > 1]
     n = args.trials_per_object
-    methods = [
-        m for m in ("point-cloud", "hier-feat", "oracle") if any(j["method"] == m for j in results)
-    ]
+    summary = summarize(results)
+    methods = summary.pop("methods")
+    objects = summary["objects"]
     result = {
         "trials": n,
-        "objects": {o: dict(v) for o, v in objects.items()},
-        "success_rate": {
-            m: sum(sum(per_type[t][m]) for t in per_type)
-            / max(1, sum(len(per_type[t][m]) for t in per_type))
-            for m in methods
-        },
-        "success_rate_by_type": {
-            t: {m: sum(v[m]) / max(1, len(v[m])) for m in methods} for t, v in per_type.items()
-        },
-        "failure_reasons": {m: dict(v) for m, v in reasons.items()},
+        **summary,
         "realtime_factor": {
             "median": float(sorted(rtf)[len(rtf) // 2]) if rtf else None,
             "min": min(rtf) if rtf else None,
@@ -286,8 +357,22 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
         "workers": args.workers,
         "ran_on": runner.where,
         "paper": PAPER,
-        "trial_results": results,
+        "development_seeds": list(DEVELOPMENT_SEEDS),
     }
+    if args.test:
+        per_seed = {seed: summarize([j for j in results if j["seed"] == seed]) for seed in seeds}
+        rates = {m: [per_seed[seed]["success_rate"].get(m, 0.0) for seed in seeds] for m in methods}
+        result |= {
+            "seeds": list(seeds),
+            # The mean over the seeds (each seed has the same number of trials).
+            "success_rate": {m: float(np.mean(v)) for m, v in rates.items()},
+            "success_rate_spread": {
+                m: {"min": min(v), "max": max(v), "std": float(np.std(v))} for m, v in rates.items()
+            },
+            "per_seed": {str(seed): per_seed[seed] for seed in seeds},
+        }
+        n = 5 * len(seeds)
+    result["trial_results"] = results
     rtf_all = result["realtime_factor"]
     lines = [
         "| object | type | " + " | ".join(methods) + " |",
@@ -295,7 +380,7 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
     ]
     types = {j["object"]: j["type"] for j in results}
     for o in sorted(objects, key=lambda o: (types[o], o)):
-        cells = " | ".join(f"{objects[o][m]}/{n}" for m in methods)
+        cells = " | ".join(f"{objects[o].get(m, 0)}/{n}" for m in methods)
         lines.append(f"| {o} | {types[o]} | {cells} |")
     for t, v in sorted(result["success_rate_by_type"].items()):
         cells = " | ".join(
@@ -312,8 +397,12 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
             if args.oracle
             else "# Check: the grasp trials at other random poses (not used to tune anything)"
             if args.validation
-            else "# Table III: simulated grasp trials on novel objects",
+            else "# Table III on the test poses: simulated grasp trials on novel objects"
+            if args.test
+            else "# Table III on the development poses (the dataset's own novel poses, "
+            "which the controller's defaults were chosen on)",
             "",
+            *(_seed_lines(result, methods) if args.test else []),
             *lines,
             "",
         ]
@@ -333,6 +422,29 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
     )
     write(args, stem, result, md, command("grasp_trials", argv, prog))
     return 0
+
+
+def _seed_lines(result: dict, methods: list[str]) -> list[str]:
+    """The test run's success rates per pose seed, their mean and spread."""
+    seeds = result["seeds"]
+    lines = [
+        f"Pose seeds {', '.join(map(str, seeds))} (test; development seeds "
+        f"{', '.join(map(str, result['development_seeds']))} are never reported here), "
+        "5 poses per novel object each, the same poses for every method.",
+        "",
+        "| method | " + " | ".join(f"seed {s}" for s in seeds) + " | mean | spread (min-max) |",
+        "|---|" + "---|" * (len(seeds) + 2),
+    ]
+    for m in methods:
+        per = [result["per_seed"][str(s)]["success_rate"].get(m, 0.0) for s in seeds]
+        spread = result["success_rate_spread"][m]
+        lines.append(
+            f"| {m} | "
+            + " | ".join(f"{100 * r:.0f} %" for r in per)
+            + f" | **{100 * result['success_rate'][m]:.1f} %** | "
+            f"{100 * spread['min']:.0f}-{100 * spread['max']:.0f} % |"
+        )
+    return [*lines, "", "Successes per object over all test seeds:", ""]
 
 
 if __name__ == "__main__":
