@@ -339,7 +339,8 @@ def dataset_inspect(path: Path, out: Path | None, force: bool) -> None:
     "--method",
     default="hier-feat",
     show_default=True,
-    type=click.Choice(["hier-feat", "baseline", "indv-filter", "conv5-filter", "conv5-max"]),
+    help="A registered learning strategy (features.learning.STRATEGIES): hier-feat, baseline, "
+    "indv-filter, conv5-filter, conv5-max, or one of yours.",
 )
 @click.option("--backbone", default="squeezenet1_1", show_default=True)
 @click.option(
