@@ -482,9 +482,10 @@ def evaluate(ctx: click.Context, what: str | None, args: tuple[str, ...]) -> Non
 @click.option("--yaw", type=Finite(), default=0.0, show_default=True, help="Object yaw (deg).")
 @click.option(
     "--method",
-    type=click.Choice(["hier-feat", "point-cloud"]),
     default="hier-feat",
     show_default=True,
+    help="A registered grasp generator (drake_hiergrasp.grasping): hier-feat, point-cloud, "
+    "or one of yours.",
 )
 @out_option("trial")
 @force_option
@@ -504,11 +505,18 @@ def trial(ctx, model_path, object_name, object_set, xy, yaw, method, out, force,
     import torch
 
     from drake_hiergrasp.features.model_io import load_model
+    from drake_hiergrasp.grasping import grasp_generator_names
     from drake_hiergrasp.scene.objects import load_object_set
     from drake_hiergrasp.scene.scenario import PlacedObject
     from drake_hiergrasp.trials import TrialConfig, run_trial
 
     torch.set_num_threads(2)
+    if method not in grasp_generator_names():
+        raise UsageError(
+            f"--method {method}: no such grasp generator; choose from "
+            f"{', '.join(grasp_generator_names())} (or register one with "
+            "drake_hiergrasp.grasping.register_grasp_generator)"
+        )
     model = load_model(model_path)
     specs = load_object_set(object_set)
     if object_name not in specs:
