@@ -13,6 +13,7 @@ rounding (``tests/test_features.py`` checks it against ``torch.autograd``).
 
 from __future__ import annotations
 
+import weakref
 from dataclasses import dataclass
 
 import torch
@@ -54,13 +55,43 @@ class _Stage:
     s_gate: torch.Tensor | None = None  # (1, S, h, w) squeeze output > 0 (fire)
     w_sq: torch.Tensor | None = None  # (Cin, S) squeeze weights, transposed
     w_e1: torch.Tensor | None = None  # (S, E) expand 1x1 weights, transposed
-    w_e3: torch.Tensor | None = None  # (E, S, 3, 3) expand 3x3 weights
+    w_e3: torch.Tensor | None = None  # (S 3 3, E) expand 3x3 weights as columns
     pool_rows: torch.Tensor | None = None  # (Cin, hp, wp) input row of each pooled max
     pool_cols: torch.Tensor | None = None  # ... and its column
     pool_in: tuple[int, int] | None = None  # the pool's input size
     w_cols: torch.Tensor | None = None  # conv1 weights as (Cin k k, Cout)
     kernel: int = 1
     stride: int = 1
+
+
+def _weights(backbone: Backbone) -> list[dict]:
+    """Per stage, its weights laid out for the backward steps (computed once per backbone:
+    its parameters are frozen)."""
+    cached = _WEIGHTS.get(backbone)
+    if cached is not None:
+        return cached
+    out = []
+    for k, st in enumerate(backbone.stages):
+        if k == 0:
+            conv = st[0]
+            out.append({"w_cols": conv.weight.reshape(conv.weight.shape[0], -1).t().contiguous()})
+            continue
+        fire = st.module if isinstance(st, _PoolThen) else st
+        w3 = fire.expand3x3.weight  # (E, S, 3, 3)
+        E, S = w3.shape[:2]
+        out.append(
+            {
+                "w_sq": fire.squeeze.weight[:, :, 0, 0].t().contiguous(),
+                "w_e1": fire.expand1x1.weight[:, :, 0, 0].t().contiguous(),
+                # The transposed 3x3 expand as columns: row (s, dy, dx) of a 3x3 patch.
+                "w_e3": w3.permute(1, 2, 3, 0).reshape(S * 9, E).contiguous(),
+            }
+        )
+    _WEIGHTS[backbone] = out
+    return out
+
+
+_WEIGHTS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
 
 def supports(backbone: Backbone) -> bool:
@@ -114,19 +145,22 @@ class WindowedBackprop:
         )
         """(C, h, w) of each stage's output."""
         self.activations: dict[int, torch.Tensor] = {}
+        weights = _weights(backbone)
+        # The same operations as ``Backbone.forward_stages`` (so the same activations, bit
+        # for bit), the ReLUs and masks applied in place.
         with torch.no_grad():
             h = x
             for k in range(start, upto + 1):
                 st = backbone.stages[k]
                 if k == 0:
                     conv = st[0]
-                    h = F.relu(conv(h))
-                    h = h * backbone.stage_mask(mask, k, h.shape[-2:])
+                    h = F.relu(conv(h), inplace=True)
+                    h.mul_(backbone.stage_mask(mask, k, h.shape[-2:]))
                     info = _Stage(
                         "conv",
                         (h > 0).float(),
                         _bbox(h[0].amax(0) > 0),
-                        w_cols=conv.weight.reshape(conv.weight.shape[0], -1).t().contiguous(),
+                        w_cols=weights[0]["w_cols"],
                         kernel=conv.kernel_size[0],
                         stride=conv.stride[0],
                     )
@@ -137,17 +171,23 @@ class WindowedBackprop:
                         pool_in = tuple(h.shape[-2:])
                         h, idx = F.max_pool2d(h, 3, 2, ceil_mode=True, return_indices=True)
                         rows, cols = idx[0] // pool_in[1], idx[0] % pool_in[1]
-                    s = F.relu(fire.squeeze(h))
-                    h = torch.cat([F.relu(fire.expand1x1(s)), F.relu(fire.expand3x3(s))], 1)
-                    h = h * backbone.stage_mask(mask, k, h.shape[-2:])
+                    s = F.relu(fire.squeeze(h), inplace=True)
+                    h = torch.cat(
+                        [
+                            F.relu(fire.expand1x1(s), inplace=True),
+                            F.relu(fire.expand3x3(s), inplace=True),
+                        ],
+                        1,
+                    )
+                    h.mul_(backbone.stage_mask(mask, k, h.shape[-2:]))
                     info = _Stage(
                         "fire",
                         (h > 0).float(),
                         _bbox(h[0].amax(0) > 0),
                         s_gate=(s > 0).float(),
-                        w_sq=fire.squeeze.weight[:, :, 0, 0].t().contiguous(),
-                        w_e1=fire.expand1x1.weight[:, :, 0, 0].t().contiguous(),
-                        w_e3=fire.expand3x3.weight,
+                        w_sq=weights[k]["w_sq"],
+                        w_e1=weights[k]["w_e1"],
+                        w_e3=weights[k]["w_e3"],
                         pool_rows=rows,
                         pool_cols=cols,
                         pool_in=pool_in,
@@ -173,11 +213,6 @@ class WindowedBackprop:
         is zero."""
         if to < self.start - 1:
             raise ValueError(f"this forward pass was kept from stage {self.start} only")
-        # ``full``: the window uncut by the maps' edges and masks. Its size depends only on
-        # the seed's window and the stages passed, and the 3x3 convolutions run on it
-        # (zero-padded): the same shapes again and again, so oneDNN's compiled kernels are
-        # re-used instead of being compiled anew for every cut window.
-        full = box
         for k in range(stage, to, -1):
             st = self.stages[k]
             cut = _cut(box, st.box)
@@ -186,11 +221,13 @@ class WindowedBackprop:
                 return torch.zeros(g.shape[0], c, 0, 0), (0, 0, 0, 0)
             g = g[..., cut[0] - box[0] : cut[1] - box[0], cut[2] - box[2] : cut[3] - box[2]]
             box = cut
-            g = g * st.gate[..., box[0] : box[1], box[2] : box[3]]
+            # (A broadcast product with a strided slice of the gate is several times slower
+            # than with a contiguous copy of it.)
+            g = g * st.gate[..., box[0] : box[1], box[2] : box[3]].contiguous()
             if st.kind == "conv":
                 g, box = self._conv_backward(st, g, box)
             else:
-                g, box, full = self._fire_backward(st, g, box, full)
+                g, box = self._fire_backward(st, g, box)
         return g, box
 
     @staticmethod
@@ -205,41 +242,37 @@ class WindowedBackprop:
         return img, (s * r0, s * r0 + out[0], s * c0, s * c0 + out[1])
 
     @staticmethod
-    def _fire_backward(st: _Stage, g: torch.Tensor, box: Box, full: Box):
+    def _fire_backward(st: _Stage, g: torch.Tensor, box: Box):
+        """Transpose of a fire module on a window: both expand convolutions at once as
+        columns folded back onto the squeeze map (the 3x3 one, padded by 1, grows the
+        window by one unit on each side), the squeeze ReLU's gate, the squeeze 1x1, and
+        the max pool (if any) routed through its indices. Matrix products and folds have
+        no per-shape compilation, so windows of any size cost only their arithmetic."""
         B = g.shape[0]
-        E = st.w_e1.shape[1]
         _, S, H, W = st.s_gate.shape
         r0, r1, c0, c1 = box
         h, w = r1 - r0, c1 - c0
-        # Expand 3x3 (padding 1), on the uncut window: the window grows by one unit on
-        # each side.
-        g3 = g[:, E:]
-        if full != box:
-            g3 = F.pad(g3, (c0 - full[2], full[3] - c1, r0 - full[0], full[1] - r1))
-        gs = F.conv_transpose2d(g3, st.w_e3)
+        E = st.w_e1.shape[1]
+        g = g.reshape(B, 2 * E, h * w)
+        cols = torch.matmul(st.w_e3, g[:, E:])
+        gs = F.fold(cols, (h + 2, w + 2), 3)  # rows r0-1 .. r1, cols c0-1 .. c1 (inclusive)
+        e1 = torch.matmul(st.w_e1, g[:, :E]).reshape(B, S, h, w)
+        gs[..., 1 : h + 1, 1 : w + 1] += e1
         sb = (max(r0 - 1, 0), min(r1 + 1, H), max(c0 - 1, 0), min(c1 + 1, W))
-        gs = gs[
-            ...,
-            sb[0] - full[0] + 1 : sb[1] - full[0] + 1,
-            sb[2] - full[2] + 1 : sb[3] - full[2] + 1,
-        ]
-        e1 = torch.matmul(st.w_e1, g[:, :E].reshape(B, E, -1)).reshape(B, S, h, w)
-        gs[..., r0 - sb[0] : r1 - sb[0], c0 - sb[2] : c1 - sb[2]] += e1
-        gs = gs * st.s_gate[..., sb[0] : sb[1], sb[2] : sb[3]]
-        full = (full[0] - 1, full[1] + 1, full[2] - 1, full[3] + 1)
+        gs = gs[..., sb[0] - r0 + 1 : sb[1] - r0 + 1, sb[2] - c0 + 1 : sb[3] - c0 + 1]
+        gs = gs * st.s_gate[..., sb[0] : sb[1], sb[2] : sb[3]].contiguous()
         hs, ws = sb[1] - sb[0], sb[3] - sb[2]
-        gx = torch.matmul(st.w_sq, gs.reshape(B, S, -1))
+        gx = torch.matmul(st.w_sq, gs.reshape(B, S, hs * ws))
         cin = gx.shape[1]
         if st.pool_in is None:
-            return gx.reshape(B, cin, hs, ws), sb, full
+            return gx.reshape(B, cin, hs, ws), sb
         # Max pooling 3x3/2: each pooled value came from the input unit its index names.
         Hi, Wi = st.pool_in
         pb = (2 * sb[0], min(2 * sb[1] + 1, Hi), 2 * sb[2], min(2 * sb[3] + 1, Wi))
         hp, wp = pb[1] - pb[0], pb[3] - pb[2]
         rows = st.pool_rows[:, sb[0] : sb[1], sb[2] : sb[3]] - pb[0]
-        cols = st.pool_cols[:, sb[0] : sb[1], sb[2] : sb[3]] - pb[2]
-        local = (rows * wp + cols).reshape(1, cin, -1).expand(B, cin, hs * ws)
+        cols_ = st.pool_cols[:, sb[0] : sb[1], sb[2] : sb[3]] - pb[2]
+        local = (rows * wp + cols_).reshape(1, cin, -1).expand(B, cin, hs * ws)
         gp = torch.zeros(B, cin, hp * wp)
         gp.scatter_add_(2, local, gx)
-        full = (2 * full[0], 2 * full[1] + 1, 2 * full[2], 2 * full[3] + 1)
-        return gp.reshape(B, cin, hp, wp), pb, full
+        return gp.reshape(B, cin, hp, wp), pb
