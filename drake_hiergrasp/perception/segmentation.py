@@ -37,6 +37,10 @@ class SegmentationConfig:
     """RANSAC inlier distance; at least ``noise_sigmas`` times the sensor noise at the
     plane's distance (``depth_noise_sigma``)."""
     ransac_iterations: int = 300
+    ransac_points: int = 12000
+    """RANSAC searches for each plane among at most this many of the points (an even
+    subsample); the plane's inliers are then counted on all of them and the plane refitted
+    to those, so the plane is that of the full cloud (0: search the full cloud, slower)."""
     min_plane_fraction: float = 0.05
     """A candidate plane must hold this fraction of the valid points."""
     max_planes: int = 4
@@ -194,15 +198,14 @@ def candidate_planes(frame: RgbdFrame, config: SegmentationConfig) -> list[np.nd
     for _ in range(config.max_planes):
         if len(rest) < max(100, config.min_plane_fraction * len(p_C)):
             break
-        cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(rest))
         z = float(np.median(rest[:, 2]))
         dist = max(config.plane_distance, config.noise_sigmas * float(depth_noise_sigma(z)))
-        plane, inliers = cloud.segment_plane(dist, 3, config.ransac_iterations)
-        fraction = len(inliers) / len(p_C)
+        inliers = _ransac_inliers(rest, dist, config)
+        fraction = inliers.sum() / len(p_C)
         best_fraction = max(best_fraction, fraction)
         if fraction < config.min_plane_fraction:
             break
-        plane = _refit(rest[np.asarray(inliers)])
+        plane = _refit(rest[inliers])
         if plane[3] < 0:  # the camera (origin) must be on the positive side
             plane = -plane
         # A second fit of the same surface (a table is seldom flat to the millimetre, and
@@ -213,7 +216,7 @@ def candidate_planes(frame: RgbdFrame, config: SegmentationConfig) -> list[np.nd
         )
         if not same and _table_like(plane, posed, up_in_C, config):
             planes.append(plane)
-        rest = np.delete(rest, inliers, axis=0)
+        rest = rest[~inliers]
     if not planes:
         what = "near-horizontal " if posed else ""
         raise FrameError(
@@ -224,11 +227,30 @@ def candidate_planes(frame: RgbdFrame, config: SegmentationConfig) -> list[np.nd
     return planes
 
 
+def _ransac_inliers(points: np.ndarray, dist: float, config: SegmentationConfig) -> np.ndarray:
+    """(N,) bool: the inliers of the largest plane RANSAC finds in ``points`` (open3d),
+    searched for on at most ``config.ransac_points`` of them (see there)."""
+    step = 1
+    if config.ransac_points > 0 and len(points) > config.ransac_points:
+        step = int(np.ceil(len(points) / config.ransac_points))
+    sample = points[::step]
+    cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(sample))
+    model, idx = cloud.segment_plane(dist, 3, config.ransac_iterations)
+    if step == 1:
+        inliers = np.zeros(len(points), bool)
+        inliers[np.asarray(idx, dtype=np.int64)] = True
+        return inliers
+    n = np.asarray(model, dtype=np.float64)
+    return np.abs(points @ n[:3] + n[3]) <= dist * np.linalg.norm(n[:3])
+
+
 def _refit(points: np.ndarray) -> np.ndarray:
     """The least-squares plane of RANSAC's inliers (the sample's plane is noisier, and
-    differs between resolutions)."""
+    differs between resolutions): the normal is the direction of least spread, the
+    smallest eigenvector of the points' scatter matrix."""
     c = points.mean(0)
-    n = np.linalg.svd(points - c, full_matrices=False)[2][2]
+    d = points - c
+    n = np.linalg.eigh(d.T @ d)[1][:, 0]
     return np.array([*n, -n @ c])
 
 
@@ -252,13 +274,15 @@ def fit_table_plane(frame: RgbdFrame, config: SegmentationConfig) -> np.ndarray:
 
 
 def _heights(frame: RgbdFrame, plane: np.ndarray) -> np.ndarray:
+    """Each pixel's height above ``plane`` (NaN without depth): for the point z (x', y', 1)
+    seen by pixel (u, v), n . p + d = z (n_x x'(u) + n_y y'(v) + n_z) + d."""
     h, w = frame.depth.shape
     K = frame.K
-    cols, rows = np.meshgrid(np.arange(w), np.arange(h))
     z = frame.depth.astype(np.float64)
     z = np.where(z > 0, z, np.nan)
-    p = np.stack([(cols - K[0, 2]) / K[0, 0] * z, (rows - K[1, 2]) / K[1, 1] * z, z], -1)
-    return p @ plane[:3] + plane[3]
+    a = plane[0] * (np.arange(w) - K[0, 2]) / K[0, 0]
+    b = plane[1] * (np.arange(h) - K[1, 2]) / K[1, 1] + plane[2]
+    return z * (a[None, :] + b[:, None]) + plane[3]
 
 
 class _PlaneView:
