@@ -279,35 +279,51 @@ class FeatureLearner:
 
     # -- the tree -----------------------------------------------------------------------
     def consistent_conv5(self, tracers: list[Tracer], k: int) -> list[int]:
-        i5 = self.net.role_indices[2]
+        i5, cfg = self.net.role_indices[2], self.config
         total = None
         for t in tracers:
-            s = _log_score(t.a[i5][0], _mask_at(self.net, t.p, i5), self.config.eps)
+            s = t.memo(
+                ("log", i5, cfg.eps), _log_score, t.a[i5][0], _mask_at(self.net, t.p, i5), cfg.eps
+            )
             total = s if total is None else total + s
         return _top(total, k)
 
     def children4(self, tracers: list[Tracer], f5: int) -> list[int]:
-        i4 = self.net.role_indices[1]
+        i4, cfg = self.net.role_indices[1], self.config
         total = None
         for t in tracers:
-            s = _grad_score(t.grad4(f5), _mask_at(self.net, t.p, i4), self.config.eps)
+            s = t.memo(
+                ("g4", f5, cfg.eps), _grad_score, t.grad4(f5), _mask_at(self.net, t.p, i4), cfg.eps
+            )
             if s is not None:
                 total = s if total is None else total + s
         return [] if total is None else _top(total, self.config.n4)
 
     def children3(self, tracers: list[Tracer], f5: int, f4: int) -> list[int]:
-        i3 = self.net.role_indices[0]
+        i3, cfg = self.net.role_indices[0], self.config
         total = None
         for t in tracers:
-            s = _grad_score(t.grad3(f5, f4), _mask_at(self.net, t.p, i3), self.config.eps)
+            s = t.memo(
+                ("g3", f5, f4, cfg.eps),
+                _grad_score,
+                t.grad3(f5, f4),
+                _mask_at(self.net, t.p, i3),
+                cfg.eps,
+            )
             if s is not None:
                 total = s if total is None else total + s
         return [] if total is None else _top(total, self.config.n3)
 
     def consistent_layer_filters(self, tracers: list[Tracer], stage: int, k: int) -> list[int]:
-        total = None
+        cfg, total = self.config, None
         for t in tracers:
-            s = _log_score(t.a[stage][0], _mask_at(self.net, t.p, stage), self.config.eps)
+            s = t.memo(
+                ("log", stage, cfg.eps),
+                _log_score,
+                t.a[stage][0],
+                _mask_at(self.net, t.p, stage),
+                cfg.eps,
+            )
             total = s if total is None else total + s
         return _top(total, k)
 

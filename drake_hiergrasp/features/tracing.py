@@ -16,6 +16,7 @@ forward and backward per step) kept to test the fast path against.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -76,11 +77,21 @@ class Tracer:
         self._g4: dict = {}
         self._g3: dict = {}
         self._img: dict = {}
+        self._ends: dict = {}
+        self._memo: dict = {}
         self._graph = None
         self._windowed = windowed.supports(backbone)
         self._wb: windowed.WindowedBackprop | None = None
         self._wb_top: windowed.WindowedBackprop | None = None
         self._grid = None
+
+    def memo(self, key, compute: Callable, *args):
+        """``compute(*args)``, memoised under ``key``: for values of this frame that do not
+        depend on which other frames they are combined with (learning's per-record filter
+        scores, re-used by every cross-validation fold the record is in)."""
+        if key not in self._memo:
+            self._memo[key] = compute(*args)
+        return self._memo[key]
 
     # -- layer-to-layer gradients ---------------------------------------------------------
     def conv5_max(self, f5: int) -> tuple[Unit, float]:
@@ -244,7 +255,13 @@ class Tracer:
     # -- whole features -------------------------------------------------------------------
     def path_end(self, feature: tuple[int, ...]) -> tuple[int, int, Unit, float]:
         """Where a hierarchical feature's single path ends: (stage, filter, unit, response);
-        the response is 0 where the path dies (no positive response)."""
+        the response is 0 where the path dies (no positive response). Memoised."""
+        end = self._ends.get(feature)
+        if end is None:
+            end = self._ends[feature] = self._path_end(feature)
+        return end
+
+    def _path_end(self, feature: tuple[int, ...]) -> tuple[int, int, Unit, float]:
         f5 = feature[0]
         unit, value = self.conv5_max(f5)
         if value <= 0:
