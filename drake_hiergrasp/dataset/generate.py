@@ -19,6 +19,7 @@ them off the generator draws exactly the scenes it drew before they existed.
 from __future__ import annotations
 
 import dataclasses
+import gc
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -558,7 +559,9 @@ def r2_joint_positions(plant, model, context) -> tuple[list[str], np.ndarray]:
 
 
 def generate(config: DatasetConfig, path, overwrite: bool = False, progress: bool = True) -> dict:
-    """Builds the dataset file; returns a summary (counts, IK first-try rate)."""
+    """Builds the dataset file; returns a summary (counts, IK first-try rate). Records are
+    written to the file as they are made (``DatasetWriter.append``), and nothing of a
+    record is kept once it is written, so memory does not grow with the dataset's size."""
     import time
     from pathlib import Path
 
@@ -583,6 +586,11 @@ def generate(config: DatasetConfig, path, overwrite: bool = False, progress: boo
                     overwrite=overwrite,
                 )
             writer.append(record)
+            # Each record's scene (plant, scene graph, renderer, IK program) is freed only by
+            # the cycle collector, which counts Python objects, not the memory they hold: run
+            # it, or the builder's memory grows with every record.
+            del record
+            gc.collect()
         if writer is None:
             raise SceneError("the dataset configuration asks for no records")
         out = writer.close()
