@@ -1,31 +1,86 @@
-"""Grasp-trial speed: realtime factor of one simulated trial (perception excluded) and the
-perception time at its start, for plant time steps side by side in one run.
+"""Grasp-trial speed: realtime factor of simulated trials and where a trial's time goes.
 
-Reproduce:  .venv/bin/python benchmarks/bench_trial.py [--steps 0.002 0.005]
+Reproduce:  .venv/bin/python benchmarks/bench_trial.py [--steps 0.005] [--records 0 25]
+            [--models-dir data/models]
 (needs data/r2_grasps.h5 and data/models/{cylinder,cuboid}.npz: run
 experiments/grasp_trials.py once, or 'hiergrasp train')
+
+Per trial: the realtime factor as ``TrialResult.realtime_factor`` defines it (simulated time
+over the wall time after perception, the diagram's building included), the simulated time
+over the wall and the CPU time spent in ``Simulator.AdvanceTo`` (the CPU one steadier on a
+machine shared with other work), and the trial's wall time split into: building the diagram and
+perceiving (the controller's targets at the start), the controller's Python code (the
+sequencer's periodic step, the desired-state output, the gravity feed-forward), the trial
+loop's contact sampling (``robot_contact`` on the plant's contact results), and the rest of
+``Simulator.AdvanceTo``: Drake's C++ plant step (contact geometry, hydroelastic surfaces,
+the SAP solve, the PD actuators). The Python parts are timed by wrapping their functions.
 """
 
 from __future__ import annotations
 
 import argparse
+import time
+from collections import defaultdict
 
 import torch
+from pydrake.systems.analysis import Simulator
 
+from drake_hiergrasp.control import grasp_controller, gravity, sequencer
 from drake_hiergrasp.dataset.store import GraspDataset
 from drake_hiergrasp.features.model_io import load_model
 from drake_hiergrasp.perception.backbones import make_backbone
 from drake_hiergrasp.scene.objects import load_object_set
 from drake_hiergrasp.trials import TrialConfig, placed_object, run_trial
 
+TIMERS: dict[str, float] = defaultdict(float)
+CPU: dict[str, float] = defaultdict(float)
+
+
+class TimedSimulator(Simulator):
+    """``Simulator`` timing ``Initialize`` (the trial's perception) and ``AdvanceTo``."""
+
+    def Initialize(self, *a, **k):  # noqa: N802 (Drake's name)
+        return _clock("perception (Initialize)", super().Initialize, *a, **k)
+
+    def AdvanceTo(self, *a, **k):  # noqa: N802 (Drake's name)
+        return _clock("AdvanceTo", super().AdvanceTo, *a, **k)
+
+
+def _clock(label: str, fn, *a, **k):
+    t0, c0 = time.perf_counter(), time.process_time()
+    try:
+        return fn(*a, **k)
+    finally:
+        TIMERS[label] += time.perf_counter() - t0
+        CPU[label] += time.process_time() - c0
+
+
+def _timed(owner, name: str, label: str) -> None:
+    """Wraps ``owner.name`` so that its wall time adds to ``TIMERS[label]``."""
+    fn = getattr(owner, name)
+
+    def wrapper(*a, **k):
+        return _clock(label, fn, *a, **k)
+
+    setattr(owner, name, wrapper)
+
 
 def main() -> None:
+    import drake_hiergrasp.trials as trials
+
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--dataset", default="data/r2_grasps.h5")
     p.add_argument("--models-dir", default="data/models")
-    p.add_argument("--steps", type=float, nargs="+", default=[0.002, 0.005])
+    p.add_argument("--steps", type=float, nargs="+", default=[0.005])
     p.add_argument("--records", type=int, nargs="+", default=[0, 25], help="novel records")
     args = p.parse_args()
+    # Before any diagram is built: the systems bind these methods when they declare ports.
+    _timed(sequencer.GraspSequencer, "step", "controller: sequencer step")
+    _timed(grasp_controller.SequencedGraspController, "_calc_desired", "controller: output")
+    _timed(gravity.GravityCompensation, "_calc_actuation", "gravity feed-forward")
+    _timed(trials, "robot_contact", "trial loop: contact sampling")
+    _timed(trials, "build_grasp_diagram", "building the diagram")
+    trials.Simulator = TimedSimulator
     torch.set_num_threads(2)
     net = make_backbone()
     specs = load_object_set("novel")
@@ -41,12 +96,25 @@ def main() -> None:
                 pose=placed_object(specs[r.object_name], r.X_WO),
                 time_step=dt,
             )
+            TIMERS.clear()
+            CPU.clear()
             res = run_trial(cfg, model, net)
-            rows.append((r.record_id, dt, res.realtime_factor, res.perception_time, res.success))
-    print("| record | time step (s) | realtime factor | perception (s) | success |")
-    print("|---|---|---|---|---|")
-    for rec, dt, rtf, pt, ok in rows:
-        print(f"| {rec} | {dt} | {rtf:.2f} | {pt:.2f} | {ok} |")
+            sim = res.sim_time
+            adv, adv_cpu = TIMERS.pop("AdvanceTo"), CPU.pop("AdvanceTo")
+            inside = sum(v for k, v in TIMERS.items() if k.startswith(("controller", "gravity")))
+            parts = dict(TIMERS) | {"Drake C++ plant step (the rest of AdvanceTo)": adv - inside}
+            rows.append((r.record_id, dt, res, sim / adv, sim / adv_cpu, parts, res.wall_time))
+    print(
+        "| record | time step (s) | success | realtime factor (trial) | in AdvanceTo, wall "
+        "| in AdvanceTo, CPU | where the trial's wall time goes |"
+    )
+    print("|---|---|---|---|---|---|---|")
+    for rec, dt, res, rtf_sim, rtf_cpu, parts, wall in rows:
+        split = ", ".join(f"{k} {100 * v / wall:.0f} %" for k, v in parts.items())
+        print(
+            f"| {rec} | {dt} | {res.success} | {res.realtime_factor:.2f} | {rtf_sim:.2f} | "
+            f"{rtf_cpu:.2f} | {wall:.1f} s: {split} |"
+        )
 
 
 if __name__ == "__main__":
