@@ -75,7 +75,8 @@ class SegmentationConfig:
     dilation: int = 5
     """Mask dilation radius (pixels)."""
     seed: int = 0
-    """RANSAC seed (results are deterministic)."""
+    """RANSAC seed (open3d's multi-threaded RANSAC can still return a slightly different
+    plane from run to run on some frames)."""
     reference_width: int = 640
     """Image width (pixels) the pixel sizes above are given for."""
 
