@@ -22,8 +22,9 @@ from drake_hiergrasp.perception.segmentation import (
     segment_object,
 )
 
-FULL = SegmentationConfig(ransac_points=0)
-"""The reference: RANSAC searches the whole (strided) cloud."""
+FAST = SegmentationConfig(ransac_points=12000)
+"""RANSAC on a subsample; the default (``ransac_points`` 0), the reference, searches the whole
+(strided) cloud."""
 
 
 @pytest.fixture(scope="module")
@@ -36,7 +37,7 @@ def test_subsampled_ransac_finds_the_full_clouds_plane(frames):
     """The same table plane (to 0.1 mm and 0.05 deg) and the same object masks, pixel for
     pixel, on every render of the small dataset."""
     for rid, frame in frames:
-        fast, ref = segment_object(frame), segment_object(frame, FULL)
+        fast, ref = segment_object(frame, FAST), segment_object(frame)
         angle = np.degrees(np.arccos(min(1.0, float(fast.up_C @ ref.up_C))))
         assert angle < 0.05 and abs(fast.plane_C[3] - ref.plane_C[3]) < 1e-4, rid
         assert np.array_equal(fast.raw_mask, ref.raw_mask), rid
@@ -61,16 +62,16 @@ def test_prediction_is_the_reference_paths(small_dataset, small_models, squeezen
     compared = 0
     for r in records:
         model = load_model(small_models[r.object_type])
-        ref_model = dataclasses.replace(
-            model, perception=dataclasses.replace(model.perception, segmentation=FULL)
+        fast_model = dataclasses.replace(
+            model, perception=dataclasses.replace(model.perception, segmentation=FAST)
         )
         try:
-            ref = predict(ref_model, squeezenet, r.frame)
+            ref = predict(model, squeezenet, r.frame)
         except NoGraspError as e:
             with pytest.raises(NoGraspError, match=str(e).split(":")[0]):
-                predict(model, squeezenet, r.frame)
+                predict(fast_model, squeezenet, r.frame)
             continue
-        fast = predict(model, squeezenet, r.frame)
+        fast = predict(fast_model, squeezenet, r.frame)
         for e in EFFECTORS:
             assert [v.feature for v in fast.votes[e]] == [v.feature for v in ref.votes[e]]
             for a, b in zip(fast.votes[e], ref.votes[e]):

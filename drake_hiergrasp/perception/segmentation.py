@@ -37,10 +37,12 @@ class SegmentationConfig:
     """RANSAC inlier distance; at least ``noise_sigmas`` times the sensor noise at the
     plane's distance (``depth_noise_sigma``)."""
     ransac_iterations: int = 300
-    ransac_points: int = 12000
-    """RANSAC searches for each plane among at most this many of the points (an even
-    subsample); the plane's inliers are then counted on all of them and the plane refitted
-    to those, so the plane is that of the full cloud (0: search the full cloud, slower)."""
+    ransac_points: int = 0
+    """When > 0, RANSAC searches for each plane among at most this many of the points (an
+    even subsample), then counts the plane's inliers on all of them and refits the plane to
+    those: several times faster, but on noisy depth the plane can differ slightly from the
+    full search's, and with it the masks, the features that fire and the models learned
+    (see the README). 0: search the full (strided) cloud."""
     min_plane_fraction: float = 0.05
     """A candidate plane must hold this fraction of the valid points."""
     max_planes: int = 4
