@@ -19,6 +19,7 @@ them off the generator draws exactly the scenes it drew before they existed.
 from __future__ import annotations
 
 import dataclasses
+import gc
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -600,7 +601,10 @@ def generate(
     """Builds the dataset file; returns a summary (counts, IK first-try rate). ``runner``
     (``drake_hiergrasp.jobs.Runner``; None: here, one record after the other) makes the
     records in worker processes or on Ray; each record is then made from a cold IK start,
-    so such a build equals the other such builds, not necessarily this process's."""
+    so such a build equals the other such builds, not necessarily this process's. Records
+    are written to the file as they are made (``DatasetWriter.append``), and nothing of a
+    record is kept once it is written, so memory does not grow with the dataset's size
+    (made on workers, the records pass through the driver as they arrive)."""
     import time
     from pathlib import Path
 
@@ -632,6 +636,11 @@ def generate(
                     overwrite=overwrite,
                 )
             writer.append(record)
+            # Each record's scene (plant, scene graph, renderer, IK program) is freed only by
+            # the cycle collector, which counts Python objects, not the memory they hold: run
+            # it, or the builder's memory grows with every record.
+            del record
+            gc.collect()
         if writer is None:
             raise SceneError("the dataset configuration asks for no records")
         out = writer.close()
