@@ -121,13 +121,13 @@ class Tracer:
             g, box = self._top_engine().unit_grads(upper, [f], unit, to=lower)
             full = torch.zeros(self.a[lower].shape[1:])
             full[:, box[0] : box[1], box[2] : box[3]] = g[0]
-            if self.gate:  # dead or masked units carry no signal (DESIGN.md pitfall)
+            if self.gate:  # dead or masked units carry no signal: skip them
                 full = full * (self.a[lower][0] > 0)
             return full
         leaf = self.a[lower].detach().clone().requires_grad_(True)
         out = self.net.forward_stages(leaf, self.p.mask, start=lower + 1, upto=upper)[upper]
         (g,) = torch.autograd.grad(out[0, f, unit[0], unit[1]], leaf)
-        if self.gate:  # dead or masked units carry no signal (DESIGN.md pitfall)
+        if self.gate:  # dead or masked units carry no signal: skip them
             g = g * (self.a[lower] > 0)
         return g[0]
 
