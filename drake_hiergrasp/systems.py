@@ -188,7 +188,8 @@ class HierarchicalFeatureLocator(LeafSystem):
             output.set_value(LocatedFeatures(error=out.error or "nothing perceived"))
             return
         p = out.perception
-        tracer = Tracer(self.backbone, p, locate_at=self.model.config.locate_at)
+        cfg = self.model.config
+        tracer = Tracer(self.backbone, p, locate_at=cfg.locate_at, rule=cfg.locate_rule())
         votes = locate_votes(self.model, self.backbone, tracer)
         tracer.release()
         output.set_value(LocatedFeatures(votes, p.frame.X_WC, p.segmentation.up_C))

@@ -13,7 +13,9 @@ import torch
 from drake_hiergrasp.dataset.store import GraspDataset
 from drake_hiergrasp.features.evaluation import Evaluator
 from drake_hiergrasp.features.model import FeatureConfig
+from drake_hiergrasp.features.tracing import LOCATE_BY
 from drake_hiergrasp.perception.backbones import make_backbone
+from drake_hiergrasp.perception.masked_cnn import CropConfig, PerceptionConfig
 
 RESULTS = Path(__file__).resolve().parent / "results"
 
@@ -31,14 +33,38 @@ def parser(doc: str) -> argparse.ArgumentParser:
         default="image",
         help="where a feature's path ends: 'image' or an early layer's name",
     )
+    p.add_argument(
+        "--locate-by",
+        default=FeatureConfig.locate_by,
+        choices=LOCATE_BY,
+        help="where in its gradient map a feature is located (FeatureConfig.locate_by)",
+    )
+    p.add_argument(
+        "--crop-size",
+        type=int,
+        default=CropConfig.size,
+        help="side of the network input in pixels (CropConfig.size; larger: finer features)",
+    )
     p.add_argument("--out", type=Path, default=RESULTS)
     return p
+
+
+def feature_config(args) -> FeatureConfig:
+    """The ``FeatureConfig`` of the command line's options."""
+    return FeatureConfig(locate_at=args.locate_at, locate_by=args.locate_by)
+
+
+def perception_config(args) -> PerceptionConfig:
+    """The ``PerceptionConfig`` of the command line's options."""
+    return PerceptionConfig(crop=CropConfig(size=args.crop_size))
 
 
 def evaluator(args) -> Evaluator:
     torch.set_num_threads(2)
     ds = GraspDataset.open(args.dataset)
-    return Evaluator(ds, make_backbone(args.backbone), FeatureConfig(locate_at=args.locate_at))
+    return Evaluator(
+        ds, make_backbone(args.backbone), feature_config(args), perception_config(args)
+    )
 
 
 def write(args, stem: str, result: dict, markdown: str, command: str) -> None:

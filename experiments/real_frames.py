@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, __file__.rsplit("/", 1)[0])
-from _common import parser, write  # noqa: E402
+from _common import feature_config, parser, perception_config, write  # noqa: E402
 
 from drake_hiergrasp.real_frames import (  # noqa: E402
     DEV_SOURCES,
@@ -74,12 +74,18 @@ def main() -> None:
         help="also learn from the posed deepim_demo targets as real demonstrations "
         "('hiergrasp demos import'), leaving out each deepim_demo frame's own",
     )
+    p.add_argument(
+        "--sources",
+        nargs="+",
+        default=None,
+        help="only these sources' frames (e.g. the development sources "
+        f"{' '.join(DEV_SOURCES)}); default all",
+    )
     args = p.parse_args()
     import torch
 
     from drake_hiergrasp.dataset.store import GraspDataset
     from drake_hiergrasp.features.learning import FeatureLearner
-    from drake_hiergrasp.features.model import FeatureConfig
     from drake_hiergrasp.features.model_io import load_model
     from drake_hiergrasp.perception.backbones import make_backbone
 
@@ -89,6 +95,11 @@ def main() -> None:
     t0 = time.perf_counter()
     marked = json.loads(MARKED.read_text())["frames"] if MARKED.is_file() else {}
     targets = real_targets(args.data, marked)
+    if args.sources is not None:
+        unknown = sorted(set(args.sources) - {t.source for t in targets})
+        if unknown:
+            p.error(f"no targets from source(s) {', '.join(unknown)} in {args.data}")
+        targets = [t for t in targets if t.source in args.sources]
     rendered = {}
     if args.models_dir is None or args.with_real_demos:
         with GraspDataset.open(args.dataset) as ds:
@@ -100,7 +111,7 @@ def main() -> None:
         for t in GRASP_TYPES:
             records = rendered[t] + [r for r in extra if r.object_type == t]
             print(f"learning the {t} model from {len(records)} records ...", flush=True)
-            learner = FeatureLearner(net, FeatureConfig(locate_at=args.locate_at))
+            learner = FeatureLearner(net, feature_config(args), perception_config(args))
             models[t] = learner.learn(records)
         return models
 

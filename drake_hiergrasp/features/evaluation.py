@@ -44,6 +44,8 @@ class Evaluator:
     config: FeatureConfig = field(default_factory=FeatureConfig)
     perception: PerceptionConfig = field(default_factory=PerceptionConfig)
     progress: bool = True
+    also_rules: tuple = ()
+    """More ``LocateRule``s the tracers memoise locations by (``FeatureLearner``)."""
     tracers: dict = field(default_factory=dict)
     _records: dict = field(default_factory=dict)
 
@@ -53,7 +55,9 @@ class Evaluator:
         return self._records[i]
 
     def learner(self) -> FeatureLearner:
-        return FeatureLearner(self.backbone, self.config, self.perception, self.tracers)
+        return FeatureLearner(
+            self.backbone, self.config, self.perception, self.tracers, also_rules=self.also_rules
+        )
 
     def errors(self, model, indices: list[int]) -> list[dict]:
         """Per record: error (m) of each end effector, or None when no grasp was found."""

@@ -301,7 +301,8 @@ class FeatureLearner:
     ``tracers`` memoises each record's forward pass and traced paths by record id; pass
     the same dict to share them between cross-validation folds. ``workers``: processes for
     the per-record work (perceiving, locating features; ``parallel.default_workers()``
-    when None, 1 for none); results are the same either way.
+    when None, 1 for none); results are the same either way. ``also_rules``: more
+    ``LocateRule``s the new tracers memoise locations by (``Tracer``'s ``also``).
     """
 
     def __init__(
@@ -311,19 +312,25 @@ class FeatureLearner:
         perception_config: PerceptionConfig | None = None,
         tracers: dict | None = None,
         workers: int | None = None,
+        also_rules: tuple = (),
     ):
         self.net = backbone
         self.config = config or FeatureConfig()
         self.perception_config = perception_config or PerceptionConfig()
         self.tracers = tracers if tracers is not None else {}
         self.workers = parallel.default_workers() if workers is None else workers
+        self.also_rules = tuple(also_rules)
 
     def tracer(self, record) -> Tracer:
         key = record.record_id
         if key not in self.tracers:
             p = perceive(record.frame, self.net, self.perception_config)
-            self.tracers[key] = Tracer(self.net, p, locate_at=self.config.locate_at)
+            self.tracers[key] = self._new_tracer(p)
         return self.tracers[key]
+
+    def _new_tracer(self, p) -> Tracer:
+        rule = self.config.locate_rule()
+        return Tracer(self.net, p, locate_at=self.config.locate_at, rule=rule, also=self.also_rules)
 
     def _perceive_all(self, records: list, progress: Callable | None) -> list[Tracer]:
         """Tracers of all records; the records not memoised are perceived in the workers."""
@@ -337,7 +344,7 @@ class FeatureLearner:
         results = parallel.Sized(parallel.fork_imap(work, todo, self.workers), len(todo))
         for i, p in progress(results) if progress else results:
             p.frame = todo[i].frame
-            self.tracers[todo[i].record_id] = Tracer(self.net, p, locate_at=self.config.locate_at)
+            self.tracers[todo[i].record_id] = self._new_tracer(p)
         return [self.tracer(r) for r in records]
 
     def _prefetch_all(self, tracers: list[Tracer], feats: list[tuple]) -> None:

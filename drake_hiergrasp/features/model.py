@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from drake_hiergrasp.errors import LearningError
+from drake_hiergrasp.features.tracing import LocateRule
 from drake_hiergrasp.perception.backbones import Backbone
 from drake_hiergrasp.perception.masked_cnn import Perception, PerceptionConfig
 from drake_hiergrasp.robot.joints import HAND_FRAME, HAND_JOINTS
@@ -52,6 +53,21 @@ class FeatureConfig:
     locate_at: str = "image"
     """Where a feature's single path ends: 'image' (the paper) or an early layer's name
     (its units' receptive-field centres carry the gradient weights; cheaper)."""
+    locate_by: str = "mean"
+    """Where in its gradient map a feature is located (``features.tracing.LocateRule``):
+    'mean' (the paper's gradient-weighted mean), 'peak' (the smoothed gradient's maximum),
+    'top' (the mean of the strongest pixels) or 'edge' (the mean over the object's
+    silhouette and creases)."""
+    locate_top_fraction: float = 0.05
+    """Share (0..1] of the in-mask pixels with a positive gradient that 'top' keeps."""
+    locate_edge_px: int = 3
+    """Half width (crop pixels) of the silhouette and crease band that 'edge' keeps."""
+
+    def locate_rule(self) -> LocateRule:
+        """The ``LocateRule`` of ``locate_by`` and its parameters."""
+        return LocateRule(
+            by=self.locate_by, top_fraction=self.locate_top_fraction, edge_px=self.locate_edge_px
+        )
 
 
 @dataclass

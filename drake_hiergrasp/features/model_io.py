@@ -33,6 +33,7 @@ from drake_hiergrasp.features.model import (
     GraspModel,
     HandPosture,
 )
+from drake_hiergrasp.features.tracing import LOCATE_BY
 from drake_hiergrasp.perception.masked_cnn import CropConfig, PerceptionConfig
 from drake_hiergrasp.perception.segmentation import SegmentationConfig
 from drake_hiergrasp.robot.joints import HAND_JOINTS
@@ -110,7 +111,8 @@ OBJECT_TYPES = ("cylinder", "cuboid")
 POSITIVE = {"n5", "n4", "n3", "n", "eps", "min_votes", "min_records", "stride", "size"}
 POSITIVE |= {"ransac_iterations", "plane_distance", "max_height", "min_side"}
 FRACTIONS = {"min_located_fraction", "min_plane_fraction", "ring_fraction"}
-CHOICES = {"keep": ("all", "largest")}
+FRACTIONS |= {"locate_top_fraction"}
+CHOICES = {"keep": ("all", "largest"), "locate_by": LOCATE_BY}
 MAX_OFFSET_M = 1.0
 """A feature-to-effector offset longer than this (m) is refused as nonsense."""
 MAX_UNCOMPRESSED = 256 << 20

@@ -143,10 +143,17 @@ def predict(
     with parallel.one_torch_thread():
         if tracer is None and perception is None:
             tracer = perceive_and_trace(
-                frame, backbone, model.perception, model.config.locate_at, segmentation
+                frame,
+                backbone,
+                model.perception,
+                model.config.locate_at,
+                segmentation,
+                rule=model.config.locate_rule(),
             )
         elif tracer is None:
-            tracer = Tracer(backbone, perception, locate_at=model.config.locate_at)
+            tracer = Tracer(
+                backbone, perception, model.config.locate_at, rule=model.config.locate_rule()
+            )
         votes = locate_votes(model, backbone, tracer)
     points = grasp_points(model, votes)
     seg = tracer.p.segmentation

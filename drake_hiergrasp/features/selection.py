@@ -79,7 +79,9 @@ def choose_object(
     with parallel.one_torch_thread():
         for k in range(n):
             seg = segmentation.with_object(k)
-            tracer = perceive_and_trace(frame, backbone, config, locate_at, seg)
+            tracer = perceive_and_trace(
+                frame, backbone, config, locate_at, seg, rule=models[0].config.locate_rule()
+            )
             s = {m.object_type: conv5_score(m, backbone, tracer.p) for m in models}
             scores.append(s)
             t = max(s, key=s.get)

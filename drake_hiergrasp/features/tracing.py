@@ -18,6 +18,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 import torch
 
@@ -27,6 +28,50 @@ from drake_hiergrasp.perception.backbones import Backbone
 from drake_hiergrasp.perception.masked_cnn import Perception, PerceptionConfig, perceive
 
 Unit = tuple[int, int]  # (row, col) in a layer's map
+
+LOCATE_BY = ("mean", "peak", "top", "edge", "corner", "outline")
+"""Where in its gradient map a feature is located (``LocateRule.by``)."""
+
+
+@dataclass(frozen=True)
+class LocateRule:
+    """How a feature's gradient map on the image becomes one point (paper Section IV-A
+    takes the gradient-weighted mean of the pixels; the other rules are this project's
+    variants, aimed at features that mark a box's edges and corners rather than the middle
+    of the gradient mass).
+
+    - 'mean': the gradient-weighted mean of the in-mask pixels' 3D points (the paper).
+    - 'peak': the 3D point of the pixel where the gradient map, smoothed with a Gaussian
+      of ``peak_sigma_px``, is largest (the gradient's extremum).
+    - 'top': the weighted mean over the strongest pixels only, those holding the top
+      ``top_fraction`` of the in-mask pixels with a positive gradient.
+    - 'edge': the weighted mean over the pixels on the object's edges only: within
+      ``edge_px`` crop pixels of the mask's boundary (the silhouette) or of a crease where
+      the surface normal turns by more than ``crease_deg``; the plain mean where the
+      gradient has no mass on an edge.
+    - 'corner': the paper's mean, moved in the table's plane to the nearest corner of the
+      object's footprint (the smallest rectangle around its points seen from above, the
+      ``footprint``), its height above the table kept: a box's corner, whatever the box's
+      size.
+    - 'outline': as 'corner', to the nearest point of the footprint's outline (an edge).
+    """
+
+    by: str = "mean"
+    top_fraction: float = 0.05
+    """Share of the in-mask pixels with a positive gradient that 'top' keeps (0..1]."""
+    peak_sigma_px: float = 2.0
+    """Smoothing of the gradient map before 'peak' takes its maximum (crop pixels)."""
+    edge_px: int = 3
+    """Half width of the band around silhouettes and creases that 'edge' keeps (crop
+    pixels)."""
+    crease_deg: float = 35.0
+    """Turn of the surface normal (degrees) that makes a crease for 'edge'."""
+
+    def __post_init__(self):
+        if self.by not in LOCATE_BY:
+            raise LearningError(f"locate_by {self.by!r} is not one of {', '.join(LOCATE_BY)}")
+        if not 0 < self.top_fraction <= 1:
+            raise LearningError(f"locate_top_fraction must be in (0, 1], got {self.top_fraction}")
 
 
 @dataclass
@@ -58,11 +103,19 @@ class Tracer:
         perception: Perception,
         gate: bool = True,
         locate_at: str = "image",
+        rule: LocateRule | None = None,
+        also: tuple[LocateRule, ...] = (),
     ):
         """``locate_at``: 'image' (the paper: back-propagate to the input pixels) or the
         name of an early stage whose units' receptive-field centres carry the gradient
-        weights (a cheaper back-propagation; see ``benchmarks/bench_features.py``)."""
+        weights (a cheaper back-propagation; see ``benchmarks/bench_features.py``).
+        ``rule``: where in the gradient map a feature is located (``LocateRule``; default
+        the paper's weighted mean). ``also``: more rules whose locations are memoised
+        alongside, from the same gradient maps, so that ``use_rule`` can switch to one of
+        them without tracing again (an ablation's shortcut)."""
         self.net = backbone
+        self.rule = rule or LocateRule()
+        self.rules = tuple(dict.fromkeys((self.rule, *also)))
         if locate_at != "image" and locate_at not in backbone.stage_names:
             raise LearningError(
                 f"locate_at {locate_at!r} is not a layer of {backbone.name}; use 'image' or "
@@ -80,7 +133,14 @@ class Tracer:
         self._windowed = windowed.supports(backbone)
         self._wb: windowed.WindowedBackprop | None = None
         self._wb_top: windowed.WindowedBackprop | None = None
-        self._grid = None
+        self._grids: dict = {}
+
+    def use_rule(self, rule: LocateRule) -> None:
+        """Locates by ``rule`` from now on; it must be one of ``rules`` (the memo holds
+        those only)."""
+        if rule not in self.rules:
+            raise LearningError(f"{rule} is not one of this tracer's rules {self.rules}")
+        self.rule = rule
 
     # -- layer-to-layer gradients ---------------------------------------------------------
     def conv5_max(self, f5: int) -> tuple[Unit, float]:
@@ -197,13 +257,26 @@ class Tracer:
         (g,) = torch.autograd.grad(out, leaf, grad_outputs=grad_out, retain_graph=True)
         return g[0].abs().sum(0).numpy(), None
 
-    def _locate_window(self, s: np.ndarray, box, response: float, unit: Unit) -> Located:
-        """``locate_from_saliency`` on a window of the map (the map is zero outside it)."""
-        if box is None:
-            return locate_from_saliency(s, self.p, response, unit, self._geometry())
-        if self._grid is None:
-            self._grid = _location_grid(self.p, self._location_shape(), self._geometry())
-        return _weighted_location(s, box, self._grid, self.p, response, unit)
+    def _locate_window(self, s: np.ndarray, box, response: float, unit: Unit) -> dict:
+        """``locate_from_saliency`` on a window of the map (the map is zero outside it),
+        by each of ``rules``: {rule: (p_C, uv)} (the memo's entry)."""
+        out = {}
+        for rule in self.rules:
+            if box is None:
+                loc = locate_from_saliency(s, self.p, response, unit, self._geometry(), rule)
+            else:
+                gk = (rule.edge_px, rule.crease_deg) if rule.by == "edge" else None
+                gk = "footprint" if rule.by in ("corner", "outline") else gk
+                if gk not in self._grids:
+                    shape = self._location_shape()
+                    self._grids[gk] = _location_grid(self.p, shape, self._geometry(), rule)
+                loc = _weighted_location(s, box, self._grids[gk], self.p, response, unit, rule)
+            out[rule] = (loc.p_C, loc.uv)
+        return out
+
+    def _memo(self, key) -> tuple:
+        """(p_C, uv) of a memoised location by the current rule."""
+        return self._img[key][self.rule]
 
     def _geometry(self):
         return None if self.locate_stage < 0 else self.net.geometry[self.locate_stage]
@@ -213,9 +286,8 @@ class Tracer:
         key = (stage, f, unit)
         if key not in self._img:
             s, box = self._saliency_window(stage, f, unit)
-            loc = self._locate_window(s, box, response, unit)
-            self._img[key] = (loc.p_C, loc.uv)
-        p_C, uv = self._img[key]
+            self._img[key] = self._locate_window(s, box, response, unit)
+        p_C, uv = self._memo(key)
         return Located(response, unit, p_C, uv)
 
     def locate_conv5(self, f5: int, unit: Unit, value: float) -> Located:
@@ -226,14 +298,13 @@ class Tracer:
             g4 = self._local_grad(self.i4, self.i5, f5, unit)
             nz = torch.nonzero(g4.abs().sum(0))
             if nz.numel() == 0:
-                loc = Located(value, unit, None)
+                self._img[key] = {rule: (None, None) for rule in self.rules}
             else:
                 (r0, c0), (r1, c1) = nz.min(0).values.tolist(), (nz.max(0).values + 1).tolist()
                 seed = (g4[:, r0:r1, c0:c1], (r0, r1, c0, c1))
                 s, box = self._saliency_window(self.i4, None, None, g_seed=seed)
-                loc = self._locate_window(s, box, value, unit)
-            self._img[key] = (loc.p_C, loc.uv)
-        p_C, uv = self._img[key]
+                self._img[key] = self._locate_window(s, box, value, unit)
+        p_C, uv = self._memo(key)
         return Located(value, unit, p_C, uv)
 
     def remember(self, entries: dict) -> None:
@@ -330,8 +401,8 @@ class Tracer:
                 g, box = self._engine().unit_grads(stage, chunk, unit, to=self.locate_stage)
                 sal = g.abs().sum(1).numpy()
                 for f, s in zip(chunk, sal):
-                    loc = self._locate_window(s, box, 1.0, unit)
-                    self._img[(stage, f, unit)] = new[(stage, f, unit)] = (loc.p_C, loc.uv)
+                    entry = self._locate_window(s, box, 1.0, unit)
+                    self._img[(stage, f, unit)] = new[(stage, f, unit)] = entry
         return new
 
 
@@ -341,13 +412,14 @@ def perceive_and_trace(
     config: PerceptionConfig | None = None,
     locate_at: str = "image",
     segmentation=None,
+    rule: LocateRule | None = None,
 ) -> Tracer:
     """Perceives ``frame`` (with ``segmentation`` when given) and returns its ``Tracer``,
     which keeps the perceiver's forward pass for its back-propagations (one forward pass
     where ``perceive`` and then ``Tracer`` would run two)."""
     if not windowed.supports(backbone):
         p = perceive(frame, backbone, config, segmentation=segmentation)
-        return Tracer(backbone, p, locate_at=locate_at)
+        return Tracer(backbone, p, locate_at=locate_at, rule=rule)
     kept = {}
 
     def forward(x, mask):
@@ -357,32 +429,42 @@ def perceive_and_trace(
         return kept["wb"].activations
 
     p = perceive(frame, backbone, config, segmentation=segmentation, forward=forward)
-    tracer = Tracer(backbone, p, locate_at)
+    tracer = Tracer(backbone, p, locate_at, rule=rule)
     tracer._wb = kept["wb"]
     return tracer
 
 
 def locate_from_saliency(
-    s: np.ndarray, p: Perception, response: float, unit: Unit, geometry=None
+    s: np.ndarray,
+    p: Perception,
+    response: float,
+    unit: Unit,
+    geometry=None,
+    rule: LocateRule | None = None,
 ) -> Located:
-    """Gradient-weighted mean of the 3D points (and pixels) inside the mask.
+    """The feature's position from its gradient map ``s`` by ``rule`` (default: the
+    gradient-weighted mean of the 3D points and pixels inside the mask).
 
     ``s`` is a map over the crop's pixels, or (with ``geometry``) over a stage's units,
     each standing for the crop pixel at its receptive-field centre.
     """
     h, w = s.shape
-    return _weighted_location(
-        s, (0, h, 0, w), _location_grid(p, (h, w), geometry), p, response, unit
-    )
+    grid = _location_grid(p, (h, w), geometry, rule)
+    return _weighted_location(s, (0, h, 0, w), grid, p, response, unit, rule)
 
 
-def _weighted_location(s: np.ndarray, box, grid, p: Perception, response, unit) -> Located:
-    """The weighted mean of ``grid``'s points and pixels with weights ``s`` on ``box``."""
-    pts, valid, cols, rows = grid
+def _weighted_location(
+    s: np.ndarray, box, grid, p: Perception, response, unit, rule: LocateRule | None = None
+) -> Located:
+    """The location of the weights ``s`` on ``box`` over ``grid``'s points and pixels:
+    their weighted mean, or the variant of ``rule``."""
+    pts, valid, cols, rows = grid[:4]
     r0, r1, c0, c1 = box
     if r1 <= r0 or c1 <= c0:
         return Located(response, unit, None)
     wts = s.astype(np.float64) * valid[r0:r1, c0:c1]
+    if rule is not None and rule.by in ("peak", "top", "edge"):
+        wts = _rule_weights(wts, rule, None if len(grid) < 5 else grid[4][r0:r1, c0:c1])
     total = wts.sum()
     if total <= 0:
         return Located(response, unit, None)
@@ -390,12 +472,120 @@ def _weighted_location(s: np.ndarray, box, grid, p: Perception, response, unit) 
     uv_crop = np.array(
         [(cols[c0:c1] * wts.sum(0)).sum() / total, (rows[r0:r1] * wts.sum(1)).sum() / total]
     )
+    if rule is not None and rule.by in ("corner", "outline") and grid[4] is not None:
+        p_C = snap_to_footprint(p_C, grid[4], rule.by == "corner")
     return Located(response, unit, p_C, p.crop_to_frame(uv_crop))
 
 
-def _location_grid(p: Perception, shape: tuple[int, int], geometry=None):
+def _rule_weights(wts: np.ndarray, rule: LocateRule, edges: np.ndarray | None) -> np.ndarray:
+    """The in-mask gradient weights ``wts`` kept by ``rule`` ('peak', 'top' or 'edge')."""
+    if rule.by == "peak":
+        if not (wts > 0).any():
+            return wts
+        smooth = cv2.GaussianBlur(wts, (0, 0), rule.peak_sigma_px) * (wts > 0)
+        out = np.zeros_like(wts)
+        out.flat[int(np.argmax(smooth))] = 1.0
+        return out
+    if rule.by == "top":
+        pos = wts[wts > 0]
+        if pos.size == 0:
+            return wts
+        k = max(1, int(np.ceil(rule.top_fraction * pos.size)))
+        cut = np.partition(pos, pos.size - k)[pos.size - k]
+        return np.where(wts >= cut, wts, 0.0)
+    on_edge = wts * edges
+    return on_edge if on_edge.sum() > 0 else wts
+
+
+def object_edges(p: Perception, rule: LocateRule) -> np.ndarray:
+    """(S, S) bool: crop pixels within ``rule.edge_px`` of the object's silhouette (the
+    boundary of the undilated mask, the pixels above the table) or of a crease (the
+    surface normal turning by ``rule.crease_deg``)."""
+    S = p.mask.shape[-1]
+    raw = p.segmentation.raw_mask.astype(np.uint8)
+    mask = cv2.warpAffine(raw, p.A_crop, (S, S), flags=cv2.INTER_NEAREST) > 0
+    pts = p.points_C
+    valid = mask & np.isfinite(pts[..., 2])
+    k = max(1, int(rule.edge_px))
+    kernel = np.ones((2 * k + 1, 2 * k + 1), np.uint8)
+    inner = cv2.erode(valid.astype(np.uint8), kernel, borderValue=0) > 0
+    silhouette = valid & ~inner
+    # Normals from the points k pixels apart (the crop repeats frame pixels when it
+    # enlarges, so neighbours one pixel apart may be one point).
+    z = np.where(valid[..., None], pts, np.nan)
+    du = np.full_like(z, np.nan)
+    dv = np.full_like(z, np.nan)
+    du[:, k:-k] = z[:, 2 * k :] - z[:, : -2 * k]
+    dv[k:-k] = z[2 * k :] - z[: -2 * k]
+    n = np.cross(du, dv)
+    norm = np.linalg.norm(n, axis=-1, keepdims=True)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        n = n / norm
+    cos = np.cos(np.deg2rad(rule.crease_deg))
+    crease = np.zeros(mask.shape, bool)
+    for a, b in ((n[:, : -2 * k], n[:, 2 * k :]), (n[: -2 * k], n[2 * k :])):
+        with np.errstate(invalid="ignore"):
+            turned = np.nan_to_num(np.sum(a * b, -1), nan=1.0) < cos
+        if a.shape[1] != mask.shape[1]:
+            crease[:, k:-k] |= turned
+        else:
+            crease[k:-k] |= turned
+    crease = cv2.dilate(crease.astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
+    return (silhouette | crease) & valid
+
+
+@dataclass
+class Footprint:
+    """The object seen from above: the smallest rectangle around its points projected on
+    the table's plane, in the table-aligned basis (x, y in the plane, up its normal)."""
+
+    basis_C: np.ndarray
+    """(3, 3) columns x, y, up (camera frame)."""
+    corners: np.ndarray
+    """(4, 2) rectangle corners in the plane's (x, y) coordinates (m), in order."""
+
+
+def footprint(p: Perception) -> Footprint | None:
+    """The ``Footprint`` of the object's points (the undilated mask's); None with fewer
+    than 3 points."""
+    S = p.mask.shape[-1]
+    raw = p.segmentation.raw_mask.astype(np.uint8)
+    mask = cv2.warpAffine(raw, p.A_crop, (S, S), flags=cv2.INTER_NEAREST) > 0
+    pts = p.points_C[mask & np.isfinite(p.points_C[..., 2])]
+    if len(pts) < 3:
+        return None
+    up = np.asarray(p.segmentation.up_C, float)
+    up = up / np.linalg.norm(up)
+    x = np.array([0.0, 0.0, 1.0]) - up[2] * up
+    x /= np.linalg.norm(x)
+    basis = np.stack([x, np.cross(up, x), up], axis=1)
+    q = (pts @ basis[:, :2]).astype(np.float32)
+    corners = cv2.boxPoints(cv2.minAreaRect(q)).astype(np.float64)
+    return Footprint(basis, corners)
+
+
+def snap_to_footprint(p_C: np.ndarray, fp: Footprint, corner: bool) -> np.ndarray:
+    """``p_C`` moved in the table's plane to the footprint's nearest corner (``corner``)
+    or nearest outline point, its height along the table's normal kept."""
+    c = fp.basis_C.T @ p_C
+    q = c[:2]
+    if corner:
+        best = fp.corners[int(np.argmin(np.linalg.norm(fp.corners - q, axis=1)))]
+    else:
+        a, b = fp.corners, np.roll(fp.corners, -1, axis=0)
+        ab = b - a
+        t = np.clip(np.einsum("ij,ij->i", q - a, ab) / np.maximum((ab**2).sum(1), 1e-12), 0, 1)
+        near = a + t[:, None] * ab
+        best = near[int(np.argmin(np.linalg.norm(near - q, axis=1)))]
+    return fp.basis_C @ np.array([best[0], best[1], c[2]])
+
+
+def _location_grid(
+    p: Perception, shape: tuple[int, int], geometry=None, rule: LocateRule | None = None
+):
     """Per location-map entry: its 3D point (zeros where invalid), whether it is valid
-    (a finite point inside the mask), and the crop pixel column / row it stands for."""
+    (a finite point inside the mask), and the crop pixel column / row it stands for; with
+    an 'edge' ``rule``, also whether it lies on an object edge (``object_edges``)."""
     h, w = shape
     if geometry is None:
         cols, rows = np.arange(w, dtype=float), np.arange(h, dtype=float)
@@ -407,11 +597,20 @@ def _location_grid(p: Perception, shape: tuple[int, int], geometry=None):
     ci = np.clip(np.round(cols).astype(int), 0, S - 1)
     pts = p.points_C[ri][:, ci]
     valid = np.isfinite(pts[..., 2]) & (p.mask.numpy()[ri][:, ci] > 0)
-    return np.nan_to_num(pts).astype(np.float64), valid, cols, rows
+    grid = (np.nan_to_num(pts).astype(np.float64), valid, cols, rows)
+    if rule is not None and rule.by == "edge":
+        grid += (object_edges(p, rule)[ri][:, ci],)
+    elif rule is not None and rule.by in ("corner", "outline"):
+        grid += (footprint(p),)
+    return grid
 
 
 def reference_trace(
-    backbone: Backbone, p: Perception, feature: tuple[int, ...], gate: bool = True
+    backbone: Backbone,
+    p: Perception,
+    feature: tuple[int, ...],
+    gate: bool = True,
+    rule: LocateRule | None = None,
 ) -> Located:
     """The plain implementation: a full masked forward pass from the image and a full
     backward pass for every step of the path."""
@@ -444,4 +643,4 @@ def reference_trace(
             return Located(0.0, unit, None)
     outs[stage][0, f, unit[0], unit[1]].backward()
     s = x.grad[0].abs().sum(0).numpy()
-    return locate_from_saliency(s, p, value, unit)
+    return locate_from_saliency(s, p, value, unit, rule=rule)

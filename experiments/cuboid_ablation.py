@@ -1,0 +1,249 @@
+"""Cuboid precision (issue 13, item 2): features that mark a box's edges and corners.
+
+Reproduce (development renders; build them first, other seeds than the reported 2017):
+  .venv/bin/hiergrasp dataset build --paper --seed 31 --out data/dev_paper_s31.h5
+  .venv/bin/python experiments/cuboid_ablation.py dev --dataset data/dev_paper_s31.h5 \\
+      --variant edge --out dev_results
+  (one run per variant, each writes <out>/<dataset stem>__<variant>.json)
+then, once, the chosen variant and the paper's default on the reported sets with
+experiments/cross_validation.py and experiments/comparison.py (their --locate-by,
+--crop-size and --backbone options, --out to a folder), and the table:
+  .venv/bin/python experiments/cuboid_ablation.py table --dev dev_results \\
+      --reported <folder> ...
+
+Each variant changes one thing against the paper's method (squeezenet1_1 fire7/fire8/fire9,
+a 227-pixel crop, features at the gradient-weighted mean of their image gradient):
+where a feature is located in its gradient map (``FeatureConfig.locate_by``), the crop's
+size (``CropConfig.size``), the conv-3 role's layer, and the backbone. A dev run is
+leave-one-object-out cross-validation (Table I) and, with --clutter, hier-feat's clutter
+failures (Table II); the variants are screened on development renders only, and only the
+chosen one and the default are run on the reported sets.
+
+Writes experiments/results/cuboid_ablation.{json,md} (table).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import torch
+
+sys.path.insert(0, __file__.rsplit("/", 1)[0])
+from _common import RESULTS  # noqa: E402
+
+from drake_hiergrasp.dataset.store import GraspDataset  # noqa: E402
+from drake_hiergrasp.features.evaluation import Evaluator  # noqa: E402
+from drake_hiergrasp.features.model import FeatureConfig  # noqa: E402
+from drake_hiergrasp.perception.backbones import make_backbone  # noqa: E402
+from drake_hiergrasp.perception.masked_cnn import CropConfig, PerceptionConfig  # noqa: E402
+
+VARIANTS: dict[str, dict] = {
+    "paper": {},
+    "peak": {"locate_by": "peak"},
+    "top": {"locate_by": "top"},
+    "top20": {"locate_by": "top", "locate_top_fraction": 0.2},
+    "edge": {"locate_by": "edge"},
+    "edge6": {"locate_by": "edge", "locate_edge_px": 6},
+    "corner": {"locate_by": "corner"},
+    "outline": {"locate_by": "outline"},
+    "crop323": {"crop_size": 323},
+    "conv3_fire6": {"roles": ("fire6", "fire8", "fire9")},
+    "conv3_fire5": {"roles": ("fire5", "fire8", "fire9")},
+    "vgg19": {"backbone": "vgg19"},
+}
+"""Each idea as its change to the paper's method (the keys of ``evaluator``)."""
+
+DESCRIPTION = {
+    "paper": "the paper's method: gradient-weighted mean, 227 px crop, fire7/8/9",
+    "peak": "feature at its smoothed gradient's maximum (locate_by=peak)",
+    "top": "mean of the strongest 5 % of the gradient pixels (locate_by=top)",
+    "top20": "mean of the strongest 20 % of the gradient pixels",
+    "edge": "mean over the silhouette and creases only (locate_by=edge, 3 px band)",
+    "edge6": "as edge, a 6 px band (locate_edge_px=6)",
+    "corner": "mean moved to the nearest corner of the object's footprint (locate_by=corner)",
+    "outline": "mean moved to the nearest point of the footprint's outline (locate_by=outline)",
+    "crop323": "finer input: a 323 px crop (CropConfig.size)",
+    "conv3_fire6": "an earlier conv-3 role: fire6 (roles fire6/fire8/fire9)",
+    "conv3_fire5": "an earlier, finer conv-3 role: fire5, stride 8 (fire5/fire8/fire9)",
+    "vgg19": "the VGG-19 backbone (its default roles)",
+}
+
+PAPER_TABLE_I = {
+    "cylinder": {"thumb_tip": 0.0163, "index_tip": 0.0150, "hand_frame": 0.0240},
+    "cuboid": {"thumb_tip": 0.0100, "index_tip": 0.0168, "hand_frame": 0.0213},
+}
+PAPER_TABLE_II = {"single_cm": 1.719, "clutter_failures": 2}
+
+
+RULE_KEYS = ("locate_by", "locate_top_fraction", "locate_edge_px")
+"""The variant keys that change only where features are located (such variants share one
+run's traced paths: ``Tracer``'s ``also`` rules)."""
+
+
+def variant(name: str) -> dict:
+    """A ``VARIANTS`` entry, or several joined by '+' (their changes together, e.g.
+    'crop323+edge')."""
+    out: dict = {}
+    for part in name.split("+"):
+        if part not in VARIANTS:
+            raise SystemExit(f"unknown variant {part!r}; choose from {', '.join(VARIANTS)}")
+        out |= VARIANTS[part]
+    return out
+
+
+def describe(name: str) -> str:
+    return "; ".join(DESCRIPTION[p] for p in name.split("+"))
+
+
+def _feature_config(variant: dict) -> FeatureConfig:
+    return FeatureConfig(**{k: variant[k] for k in RULE_KEYS if k in variant})
+
+
+def evaluator(dataset: str, variant: dict, also_rules: tuple = ()) -> Evaluator:
+    """The ``Evaluator`` of ``dataset`` with one ``VARIANTS`` entry applied."""
+    torch.set_num_threads(2)
+    net = make_backbone(variant.get("backbone", "squeezenet1_1"), roles=variant.get("roles"))
+    crop = CropConfig(size=variant.get("crop_size", CropConfig.size))
+    return Evaluator(
+        GraspDataset.open(dataset),
+        net,
+        _feature_config(variant),
+        PerceptionConfig(crop=crop),
+        also_rules=also_rules,
+    )
+
+
+def _commit() -> str:
+    here = Path(__file__).resolve().parent
+    out = subprocess.run(
+        ["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, cwd=here
+    )
+    return out.stdout.strip() or "unknown"
+
+
+def _single_cm(avg: dict) -> float:
+    """Table II's single-object figure: the mean over both types and the three effectors
+    (cm)."""
+    keys = ("hand_frame", "thumb_tip", "index_tip")
+    return 100 * sum(avg[t][k] for t in ("cylinder", "cuboid") for k in keys) / 6
+
+
+def dev(args) -> None:
+    commit = _commit()
+    # Variants that differ only in their location rule share one evaluator (and its traced
+    # paths); any other variant gets its own.
+    groups: dict = {}
+    for name in args.variant:
+        base = {k: v for k, v in variant(name).items() if k not in RULE_KEYS}
+        groups.setdefault(json.dumps(base, sort_keys=True), []).append(name)
+    for names in groups.values():
+        rules = tuple(_feature_config(variant(n)).locate_rule() for n in names)
+        ev = evaluator(args.dataset, variant(names[0]), also_rules=rules)
+        for name in names:
+            _dev_variant(args, ev, name, commit)
+
+
+def _dev_variant(args, ev: Evaluator, name: str, commit: str) -> None:
+    change = variant(name)
+    ev.config = _feature_config(change)
+    for tracer in ev.tracers.values():
+        tracer.use_rule(ev.config.locate_rule())
+    t0 = time.perf_counter()
+    cv = ev.cross_validation("hier-feat")
+    out = {
+        "variant": name,
+        "change": change,
+        "dataset": args.dataset,
+        "commit": commit,
+        "average": cv["average"],
+        "per_object": cv["per_object"],
+        "single_cm": _single_cm(cv["average"]),
+    }
+    if args.clutter:
+        cl = ev.clutter("hier-feat")
+        out["clutter_failures"] = cl["failures"]
+        out["clutter_total"] = cl["total"]
+    out["seconds"] = time.perf_counter() - t0
+    args.out.mkdir(parents=True, exist_ok=True)
+    path = args.out / f"{Path(args.dataset).stem}__{name}.json"
+    path.write_text(json.dumps(out, indent=1) + "\n")
+    print(name, json.dumps({k: out[k] for k in ("average", "single_cm")}, indent=1))
+    print(f"wrote {path}", flush=True)
+
+
+def _row(name: str, r: dict) -> str:
+    a = r["average"]
+    cells = [
+        f"{100 * a[t][k]:.2f}"
+        for t in ("cylinder", "cuboid")
+        for k in ("thumb_tip", "index_tip", "hand_frame")
+    ]
+    clutter = f"{r['clutter_failures']}/{r['clutter_total']}" if "clutter_failures" in r else "-"
+    return f"| {name} | " + " | ".join(cells) + f" | {r['single_cm']:.3f} | {clutter} |"
+
+
+def table(args) -> None:
+    head = (
+        "| variant | cyl thumb | cyl index | cyl hand | cub thumb | cub index | cub hand | "
+        "Table II single (cm) | clutter failures |\n" + "|---|" + "---|" * 8
+    )
+    paper = {"average": PAPER_TABLE_I, "single_cm": PAPER_TABLE_II["single_cm"]}
+    paper |= {"clutter_failures": 2, "clutter_total": 24}
+    sections, result = [], {"commit": _commit(), "dev": {}, "reported": {}}
+    for stem in sorted({p.name.split("__")[0] for p in args.dev.glob("*__*.json")}):
+        rows = []
+        found = {f.name.split("__")[1][:-5]: f for f in args.dev.glob(f"{stem}__*.json")}
+        order = [n for n in VARIANTS if n in found] + sorted(set(found) - set(VARIANTS))
+        for name in order:
+            r = json.loads(found[name].read_text())
+            result["dev"].setdefault(stem, {})[name] = r
+            rows.append(_row(f"{name}: {describe(name)}", r))
+        sections.append(f"### Development renders `{stem}`\n\n{head}\n" + "\n".join(rows))
+    for folder in args.reported or []:
+        rows = []
+        for f in sorted(folder.glob("*.json")):
+            r = json.loads(f.read_text())
+            if "average" not in r:
+                continue
+            result["reported"].setdefault(folder.name, {})[f.stem] = r
+            rows.append(_row(f.stem, r))
+        if rows:
+            sections.append(f"### Reported: `{folder.name}`\n\n{head}\n" + "\n".join(rows))
+    md = (
+        "Cuboid precision ablation (issue 13, item 2): leave-one-object-out error (cm) of "
+        "each idea, screened on development renders (other seeds than the reported "
+        "datasets). Table II single: the mean of the six Table I figures; clutter: "
+        "hier-feat failures of 24.\n\n"
+        f"{_row('the paper (Ku et al. 2017)', paper)}\n\n" + "\n\n".join(sections)
+    )
+    args.out.mkdir(parents=True, exist_ok=True)
+    cmd = "python experiments/cuboid_ablation.py " + " ".join(sys.argv[1:])
+    result["command"] = cmd
+    (args.out / "cuboid_ablation.json").write_text(json.dumps(result, indent=1) + "\n")
+    (args.out / "cuboid_ablation.md").write_text(f"<!-- reproduce: {cmd} -->\n\n{md}\n")
+    print(md)
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    sub = p.add_subparsers(dest="command", required=True)
+    d = sub.add_parser("dev", help="one variant's cross-validation on a development dataset")
+    d.add_argument("--dataset", required=True, help="a development dataset (not seed 2017)")
+    d.add_argument("--variant", nargs="+", required=True, help=f"of {', '.join(VARIANTS)}")
+    d.add_argument("--clutter", action="store_true", help="also the clutter failures")
+    d.add_argument("--out", type=Path, default=Path("dev_results"))
+    t = sub.add_parser("table", help="the ablation table from dev (and reported) results")
+    t.add_argument("--dev", type=Path, default=Path("dev_results"))
+    t.add_argument("--reported", type=Path, nargs="*", help="folders of reported results")
+    t.add_argument("--out", type=Path, default=RESULTS)
+    args = p.parse_args()
+    {"dev": dev, "table": table}[args.command](args)
+
+
+if __name__ == "__main__":
+    main()
