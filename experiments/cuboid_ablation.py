@@ -187,6 +187,22 @@ def _row(name: str, r: dict) -> str:
     return f"| {name} | " + " | ".join(cells) + f" | {r['single_cm']:.3f} | {clutter} |"
 
 
+def _reported(d: dict) -> dict:
+    """The table's figures from a results file of cross_validation.py (Table I) or
+    comparison.py (Table II: its hier-feat cross-validation and clutter)."""
+    if "details" in d:
+        hf = d["details"]["hier-feat"]
+        out = {"average": hf["cross_validation"]["average"]}
+        out |= {"clutter_failures": hf["clutter"]["failures"]}
+        out |= {"clutter_total": hf["clutter"]["total"]}
+        out["table_ii"] = d["single_object_cv_error_cm"]
+        out["table_ii_clutter"] = d["clutter_failures"]
+    else:
+        out = {"average": d["average"]}
+    out["single_cm"] = _single_cm(out["average"])
+    return out | {k: d[k] for k in ("commit", "command") if k in d}
+
+
 def table(args) -> None:
     head = (
         "| variant | cyl thumb | cyl index | cyl hand | cub thumb | cub index | cub hand | "
@@ -204,16 +220,11 @@ def table(args) -> None:
             result["dev"].setdefault(stem, {})[name] = r
             rows.append(_row(f"{name}: {describe(name)}", r))
         sections.append(f"### Development renders `{stem}`\n\n{head}\n" + "\n".join(rows))
-    for folder in args.reported or []:
-        rows = []
-        for f in sorted(folder.glob("*.json")):
-            r = json.loads(f.read_text())
-            if "average" not in r:
-                continue
-            result["reported"].setdefault(folder.name, {})[f.stem] = r
-            rows.append(_row(f.stem, r))
-        if rows:
-            sections.append(f"### Reported: `{folder.name}`\n\n{head}\n" + "\n".join(rows))
+    for item in args.reported or []:
+        label, _, path = item.partition("=")
+        r = _reported(json.loads(Path(path).read_text()))
+        result["reported"][label] = r | {"file": path}
+        sections.append(f"### Reported: {label}\n\n{head}\n" + _row(label, r))
     md = (
         "Cuboid precision ablation (issue 13, item 2): leave-one-object-out error (cm) of "
         "each idea, screened on development renders (other seeds than the reported "
@@ -239,7 +250,11 @@ def main() -> None:
     d.add_argument("--out", type=Path, default=Path("dev_results"))
     t = sub.add_parser("table", help="the ablation table from dev (and reported) results")
     t.add_argument("--dev", type=Path, default=Path("dev_results"))
-    t.add_argument("--reported", type=Path, nargs="*", help="folders of reported results")
+    t.add_argument(
+        "--reported",
+        nargs="*",
+        help="LABEL=FILE: a cross_validation.py or comparison.py results file on a reported set",
+    )
     t.add_argument("--out", type=Path, default=RESULTS)
     args = p.parse_args()
     {"dev": dev, "table": table}[args.command](args)

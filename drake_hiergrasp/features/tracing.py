@@ -491,8 +491,10 @@ def _rule_weights(wts: np.ndarray, rule: LocateRule, edges: np.ndarray | None) -
         if pos.size == 0:
             return wts
         k = max(1, int(np.ceil(rule.top_fraction * pos.size)))
-        cut = np.partition(pos, pos.size - k)[pos.size - k]
-        return np.where(wts >= cut, wts, 0.0)
+        out = np.zeros_like(wts)
+        keep = np.argpartition(wts.ravel(), wts.size - k)[wts.size - k :]
+        out.flat[keep] = wts.flat[keep]
+        return out
     on_edge = wts * edges
     return on_edge if on_edge.sum() > 0 else wts
 
