@@ -73,6 +73,14 @@ DESCRIPTION = {
     "vgg19": "the VGG-19 backbone (its default roles)",
 }
 
+NOT_MEASURED = """Ideas of the issue not measured in this ablation (2 shared CPU cores; a dev
+run of one more backbone or layer mapping takes a full cross-validation, 10-20 min):
+conv3_fire5 and conv3_fire6 (defined above; `experiments/layer_mapping.py` measured them on
+an earlier build of the reported dataset, all worse than fire7/fire8/fire9 for cuboids),
+vgg19 (defined above; its forward pass is tens of times SqueezeNet's), more varied training
+boxes (needs a dataset generator change), and a soft conv-5 selection for resolution
+stability."""
+
 PAPER_TABLE_I = {
     "cylinder": {"thumb_tip": 0.0163, "index_tip": 0.0150, "hand_frame": 0.0240},
     "cuboid": {"thumb_tip": 0.0100, "index_tip": 0.0168, "hand_frame": 0.0213},
@@ -230,7 +238,10 @@ def table(args) -> None:
         "each idea, screened on development renders (other seeds than the reported "
         "datasets). Table II single: the mean of the six Table I figures; clutter: "
         "hier-feat failures of 24.\n\n"
-        f"{_row('the paper (Ku et al. 2017)', paper)}\n\n" + "\n\n".join(sections)
+        f"{head}\n{_row('the paper (Ku et al. 2017)', paper)}\n\n"
+        + "\n\n".join(sections)
+        + "\n\n"
+        + NOT_MEASURED
     )
     args.out.mkdir(parents=True, exist_ok=True)
     cmd = "python experiments/cuboid_ablation.py " + " ".join(sys.argv[1:])

@@ -157,7 +157,8 @@ def test_footprint_is_the_box_and_corner_rules_snap_to_it(cuboid, cuboid_record)
     # On a side: the distance to the nearest side's line is zero, not to a corner.
     q = (fp.basis_C.T @ outline.p_C)[:2]
     a, b = fp.corners, np.roll(fp.corners, -1, axis=0)
-    cross = np.abs(np.cross(b - a, q - a)) / np.linalg.norm(b - a, axis=1)
+    ab, aq = b - a, q - a
+    cross = np.abs(ab[:, 0] * aq[:, 1] - ab[:, 1] * aq[:, 0]) / np.linalg.norm(ab, axis=1)
     assert cross.min() < 1e-6 and np.min(np.linalg.norm(fp.corners - q, axis=1)) > 0.005
     # A point already on a corner stays there.
     on = fp.basis_C @ np.array([*fp.corners[0], 0.1])
