@@ -218,7 +218,7 @@ def table(args) -> None:
     )
     paper = {"average": PAPER_TABLE_I, "single_cm": PAPER_TABLE_II["single_cm"]}
     paper |= {"clutter_failures": 2, "clutter_total": 24}
-    sections, result = [], {"commit": _commit(), "dev": {}, "reported": {}}
+    sections, result = [], {"commit": _commit(), "reported_seed": 2017, "dev": {}, "reported": {}}
     for stem in sorted({p.name.split("__")[0] for p in args.dev.glob("*__*.json")}):
         rows = []
         found = {f.name.split("__")[1][:-5]: f for f in args.dev.glob(f"{stem}__*.json")}
@@ -227,17 +227,29 @@ def table(args) -> None:
             r = json.loads(found[name].read_text())
             result["dev"].setdefault(stem, {})[name] = r
             rows.append(_row(f"{name}: {describe(name)}", r))
-        sections.append(f"### Development renders `{stem}`\n\n{head}\n" + "\n".join(rows))
+        seed = stem.rsplit("_s", 1)[-1]
+        build = f"hiergrasp dataset build {'--paper ' if 'paper' in stem else ''}--seed {seed}"
+        result["dev_seeds"] = result.get("dev_seeds", {}) | {stem: int(seed)}
+        sections.append(
+            f"### Development renders `{stem}` (`{build}`)\n\n{head}\n" + "\n".join(rows)
+        )
     for item in args.reported or []:
         label, _, path = item.partition("=")
         r = _reported(json.loads(Path(path).read_text()))
         result["reported"][label] = r | {"file": path}
-        sections.append(f"### Reported: {label}\n\n{head}\n" + _row(label, r))
+        text = f"### Reported: {label}\n\n{head}\n" + _row(label, r)
+        if "table_ii" in r:
+            text += "\n\nTable II on this set, all five methods (single-object cm; clutter "
+            text += "failures of 24): " + ", ".join(
+                f"{m} {v:.3f} / {r['table_ii_clutter'][m]}" for m, v in r["table_ii"].items()
+            )
+        sections.append(text)
     md = (
         "Cuboid precision ablation (issue 13, item 2): leave-one-object-out error (cm) of "
         "each idea, screened on development renders (other seeds than the reported "
         "datasets). Table II single: the mean of the six Table I figures; clutter: "
-        "hier-feat failures of 24.\n\n"
+        f"hier-feat failures of 24. Commit {result['commit']}; the reported sets are seed "
+        "2017's.\n\n"
         f"{head}\n{_row('the paper (Ku et al. 2017)', paper)}\n\n"
         + "\n\n".join(sections)
         + "\n\n"
