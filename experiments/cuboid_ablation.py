@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import shlex
 import subprocess
 import sys
 import time
@@ -73,13 +74,10 @@ DESCRIPTION = {
     "vgg19": "the VGG-19 backbone (its default roles)",
 }
 
-NOT_MEASURED = """Ideas of the issue not measured in this ablation (2 shared CPU cores; a dev
-run of one more backbone or layer mapping takes a full cross-validation, 10-20 min):
-conv3_fire5 and conv3_fire6 (defined above; `experiments/layer_mapping.py` measured them on
-an earlier build of the reported dataset, all worse than fire7/fire8/fire9 for cuboids),
-vgg19 (defined above; its forward pass is tens of times SqueezeNet's), more varied training
-boxes (needs a dataset generator change), and a soft conv-5 selection for resolution
-stability."""
+NOT_MEASURED = """Ideas of the issue not measured in this ablation (2 shared CPU cores): vgg19
+(defined above; its forward and backward passes are tens of times SqueezeNet's), more varied
+training boxes (needs a dataset generator change), and a soft conv-5 selection for
+resolution stability on real frames."""
 
 PAPER_TABLE_I = {
     "cylinder": {"thumb_tip": 0.0163, "index_tip": 0.0150, "hand_frame": 0.0240},
@@ -256,7 +254,7 @@ def table(args) -> None:
         + NOT_MEASURED
     )
     args.out.mkdir(parents=True, exist_ok=True)
-    cmd = "python experiments/cuboid_ablation.py " + " ".join(sys.argv[1:])
+    cmd = "python experiments/cuboid_ablation.py " + shlex.join(sys.argv[1:])
     result["command"] = cmd
     (args.out / "cuboid_ablation.json").write_text(json.dumps(result, indent=1) + "\n")
     (args.out / "cuboid_ablation.md").write_text(f"<!-- reproduce: {cmd} -->\n\n{md}\n")
