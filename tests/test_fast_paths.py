@@ -9,13 +9,11 @@ import numpy as np
 import pytest
 
 from drake_hiergrasp.dataset.store import GraspDataset
-from drake_hiergrasp.features.learning import (
-    EFFECTORS,
-    FeatureLearner,
-    NoGraspError,
-    predict,
-)
+from drake_hiergrasp.errors import NoGraspError
+from drake_hiergrasp.features.learning import FeatureLearner
+from drake_hiergrasp.features.model import EFFECTORS
 from drake_hiergrasp.features.model_io import load_model
+from drake_hiergrasp.features.prediction import predict
 from drake_hiergrasp.perception.segmentation import (
     SegmentationConfig,
     _heights,

@@ -15,6 +15,8 @@ import sys
 import time
 from pathlib import Path
 
+from drake_hiergrasp.errors import UsageError
+
 RESULTS = Path("experiments") / "results"
 """Default results folder, relative to the current working directory."""
 
@@ -42,9 +44,43 @@ def parser(doc: str, prog: str | None = None) -> argparse.ArgumentParser:
         help="where a feature's path ends: 'image' or an early layer's name",
     )
     p.add_argument(
+        "--locate-by",
+        default="mean",
+        help="where in its gradient map a feature is located (FeatureConfig.locate_by: "
+        "mean, the paper's, or one of features.tracing.LOCATE_BY)",
+    )
+    p.add_argument(
+        "--crop-size",
+        type=int,
+        default=None,
+        help="side of the network input in pixels (CropConfig.size; larger: finer features)",
+    )
+    p.add_argument(
         "--out", type=Path, default=RESULTS, help=f"results folder (default: ./{RESULTS})"
     )
     return p
+
+
+def feature_config(locate_at: str = "image", locate_by: str = "mean"):
+    """The ``FeatureConfig`` of the experiments' options."""
+    from drake_hiergrasp.features.model import FeatureConfig
+    from drake_hiergrasp.features.tracing import LOCATE_BY
+
+    if locate_by not in LOCATE_BY:
+        raise UsageError(f"--locate-by {locate_by}: choose from {', '.join(LOCATE_BY)}")
+    return FeatureConfig(locate_at=locate_at, locate_by=locate_by)
+
+
+def perception_config(crop_size: int | None = None):
+    """The ``PerceptionConfig`` of the experiments' options (``crop_size`` None: the
+    default crop)."""
+    from drake_hiergrasp.perception.masked_cnn import CropConfig, PerceptionConfig
+
+    return (
+        PerceptionConfig()
+        if crop_size is None
+        else PerceptionConfig(crop=CropConfig(size=crop_size))
+    )
 
 
 def argv_or_sys(argv: list[str] | None) -> list[str]:
@@ -88,12 +124,16 @@ def evaluator(args: argparse.Namespace):
 
     from drake_hiergrasp.dataset.store import GraspDataset
     from drake_hiergrasp.features.evaluation import Evaluator
-    from drake_hiergrasp.features.model import FeatureConfig
     from drake_hiergrasp.perception.backbones import make_backbone
 
     torch.set_num_threads(2)
     ds = GraspDataset.open(args.dataset)
-    return Evaluator(ds, make_backbone(args.backbone), FeatureConfig(locate_at=args.locate_at))
+    return Evaluator(
+        ds,
+        make_backbone(args.backbone),
+        feature_config(args.locate_at, args.locate_by),
+        perception_config(args.crop_size),
+    )
 
 
 def write(args: argparse.Namespace, stem: str, result: dict, markdown: str, cmd: str) -> None:
@@ -125,7 +165,14 @@ def write(args: argparse.Namespace, stem: str, result: dict, markdown: str, cmd:
     print(f"wrote {args.out / stem}.json and .md")
 
 
-def evaluator_worker(dataset: str, backbone: str, locate_at: str, learner_workers: int | None):
+def evaluator_worker(
+    dataset: str,
+    backbone: str,
+    locate_at: str,
+    learner_workers: int | None,
+    locate_by: str = "mean",
+    crop_size: int | None = None,
+):
     """``setup`` of an evaluation worker (once per process): an ``Evaluator`` on the
     dataset file (read at the same path on every machine), its perception memoised across
     the folds this worker runs."""
@@ -133,14 +180,14 @@ def evaluator_worker(dataset: str, backbone: str, locate_at: str, learner_worker
 
     from drake_hiergrasp.dataset.store import GraspDataset
     from drake_hiergrasp.features.evaluation import Evaluator
-    from drake_hiergrasp.features.model import FeatureConfig
     from drake_hiergrasp.perception.backbones import make_backbone
 
     torch.set_num_threads(2 if learner_workers is None else 1)
     return Evaluator(
         GraspDataset.open(dataset),
         make_backbone(backbone),
-        FeatureConfig(locate_at=locate_at),
+        feature_config(locate_at, locate_by),
+        perception_config(crop_size),
         progress=False,
         workers=learner_workers,
     )
@@ -192,6 +239,8 @@ def run_evaluation(
         "dataset_bytes": Path(args.dataset).stat().st_size,
         "backbone": args.backbone,
         "locate_at": args.locate_at,
+        "locate_by": args.locate_by,
+        "crop_size": args.crop_size,
     }
     t0 = time.perf_counter()
     out = run_jobs(
@@ -199,7 +248,14 @@ def run_evaluation(
         evaluation_job,
         runner,
         setup=evaluator_worker,
-        shared=(str(args.dataset), args.backbone, args.locate_at, learner_workers),
+        shared=(
+            str(args.dataset),
+            args.backbone,
+            args.locate_at,
+            learner_workers,
+            args.locate_by,
+            args.crop_size,
+        ),
         signature=signature,
         desc="folds",
     )

@@ -33,9 +33,11 @@ from drake_hiergrasp.experiments.common import (
     argv_or_sys,
     command,
     commit,
+    feature_config,
     load_models,
     model_bytes,
     parser,
+    perception_config,
     write,
 )
 from drake_hiergrasp.jobs import Runner, add_runner_options, runner_from_args
@@ -136,6 +138,13 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
         "('hiergrasp demos import'), leaving out each deepim_demo frame's own",
     )
     add_runner_options(p, workers=0)
+    p.add_argument(
+        "--sources",
+        nargs="+",
+        default=None,
+        help="only these sources' frames (e.g. the development sources "
+        f"{' '.join(DEV_SOURCES)}); default all",
+    )
     args = p.parse_args(argv)
     import dataclasses
     import hashlib
@@ -144,7 +153,6 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
 
     from drake_hiergrasp.dataset.store import GraspDataset
     from drake_hiergrasp.features.learning import FeatureLearner
-    from drake_hiergrasp.features.model import FeatureConfig
     from drake_hiergrasp.features.model_io import load_model
     from drake_hiergrasp.perception.backbones import make_backbone
 
@@ -154,6 +162,11 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
     net = make_backbone(args.backbone)
     t0 = time.perf_counter()
     targets = real_targets(args.data, marked_targets())
+    if args.sources is not None:
+        unknown = sorted(set(args.sources) - {t.source for t in targets})
+        if unknown:
+            p.error(f"no targets from source(s) {', '.join(unknown)} in {args.data}")
+        targets = [t for t in targets if t.source in args.sources]
     rendered = {}
     if args.models_dir is None or args.with_real_demos:
         with GraspDataset.open(args.dataset) as ds:
@@ -165,7 +178,11 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
         for t in GRASP_TYPES:
             records = rendered[t] + [r for r in extra if r.object_type == t]
             print(f"learning the {t} model from {len(records)} records ...", flush=True)
-            learner = FeatureLearner(net, FeatureConfig(locate_at=args.locate_at))
+            learner = FeatureLearner(
+                net,
+                feature_config(args.locate_at, args.locate_by),
+                perception_config(args.crop_size),
+            )
             models[t] = learner.learn(records)
         return models
 

@@ -47,6 +47,8 @@ class Evaluator:
     workers: int | None = None
     """Processes for learning's per-record work (None: ``parallel.default_workers()``; 1
     where the folds themselves run in parallel, ``drake_hiergrasp.jobs``)."""
+    also_rules: tuple = ()
+    """More ``LocateRule``s the tracers memoise locations by (``FeatureLearner``)."""
     tracers: dict = field(default_factory=dict)
     _records: dict = field(default_factory=dict)
 
@@ -57,7 +59,12 @@ class Evaluator:
 
     def learner(self) -> FeatureLearner:
         return FeatureLearner(
-            self.backbone, self.config, self.perception, self.tracers, workers=self.workers
+            self.backbone,
+            self.config,
+            self.perception,
+            self.tracers,
+            workers=self.workers,
+            also_rules=self.also_rules,
         )
 
     def errors(self, model, indices: list[int]) -> list[dict]:
