@@ -75,7 +75,8 @@ DESCRIPTION = {
 }
 
 NOT_MEASURED = """Ideas of the issue not measured in this ablation (2 shared CPU cores): vgg19
-(defined above; its forward and backward passes are tens of times SqueezeNet's), more varied
+(defined above; a dev run was stopped unfinished after 11 minutes, where SqueezeNet's
+takes 3-10), more varied
 training boxes (needs a dataset generator change), and a soft conv-5 selection for
 resolution stability on real frames."""
 
