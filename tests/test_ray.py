@@ -8,6 +8,7 @@ environment and ended by their ids (never ``ray stop``, which ends every Ray pro
 the machine).
 """
 
+import importlib.util
 import json
 import os
 import shutil
@@ -39,7 +40,9 @@ def netns():
     if not ok:
         assert not os.environ.get("CI"), "CI runs as root with unshare and ip (iproute2)"
         pytest.skip("needs root, unshare and ip for a private network namespace")
-    pytest.importorskip("ray")
+    if importlib.util.find_spec("ray") is None:
+        assert not os.environ.get("CI"), "ray is missing in CI (the [test] extra installs it)"
+        pytest.skip("ray is not installed (pip install -e '.[test]')")
 
 
 def _marked(mark: str) -> list[int]:
