@@ -20,9 +20,9 @@ from drake_hiergrasp.perception.segmentation import (
     segment_object,
 )
 
-FAST = SegmentationConfig(ransac_points=12000)
-"""RANSAC on a subsample; the default (``ransac_points`` 0), the reference, searches the whole
-(strided) cloud."""
+FULL = SegmentationConfig(ransac_points=0)
+"""The reference: RANSAC searches the whole (strided) cloud; the default searches a
+subsample, and both settle the plane by refitting (``SegmentationConfig.refits``)."""
 
 
 @pytest.fixture(scope="module")
@@ -35,11 +35,31 @@ def test_subsampled_ransac_finds_the_full_clouds_plane(frames):
     """The same table plane (to 0.1 mm and 0.05 deg) and the same object masks, pixel for
     pixel, on every render of the small dataset."""
     for rid, frame in frames:
-        fast, ref = segment_object(frame, FAST), segment_object(frame)
+        fast, ref = segment_object(frame), segment_object(frame, FULL)
         angle = np.degrees(np.arccos(min(1.0, float(fast.up_C @ ref.up_C))))
         assert angle < 0.05 and abs(fast.plane_C[3] - ref.plane_C[3]) < 1e-4, rid
         assert np.array_equal(fast.raw_mask, ref.raw_mask), rid
         assert np.array_equal(fast.mask, ref.mask), rid
+
+
+def test_the_plane_does_not_depend_on_threads_seed_or_search(frames):
+    """open3d's RANSAC on several threads returns another hypothesis from run to run; the
+    segmentation runs it on one thread and settles the plane by refitting, so repeated
+    runs, another seed and the full search give one plane."""
+    import open3d as o3d
+
+    before = o3d.utility.get_max_threads()
+    o3d.utility.set_max_threads(2)
+    try:
+        for rid, frame in frames[:4]:
+            planes = [segment_object(frame).plane_C for _ in range(3)]
+            planes.append(segment_object(frame, SegmentationConfig(seed=7)).plane_C)
+            planes.append(segment_object(frame, FULL).plane_C)
+            for q in planes[1:]:
+                assert np.abs(q - planes[0]).max() < 1e-4, rid
+            assert np.array_equal(planes[0], planes[1]), rid
+    finally:
+        o3d.utility.set_max_threads(before)
 
 
 def test_heights_closed_form_equals_the_back_projected_points(frames):
@@ -59,9 +79,9 @@ def test_prediction_is_the_reference_paths(small_dataset, small_models, squeezen
         records = [ds[i] for i in ds.select(split="clutter") + ds.select(split="novel")]
     compared = 0
     for r in records:
-        model = load_model(small_models[r.object_type])
-        fast_model = dataclasses.replace(
-            model, perception=dataclasses.replace(model.perception, segmentation=FAST)
+        fast_model = load_model(small_models[r.object_type])
+        model = dataclasses.replace(
+            fast_model, perception=dataclasses.replace(fast_model.perception, segmentation=FULL)
         )
         try:
             ref = predict(model, squeezenet, r.frame)

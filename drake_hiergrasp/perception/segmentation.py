@@ -16,6 +16,7 @@ fits cameras from 0.3 to 1.5 m at any resolution.
 
 from __future__ import annotations
 
+import contextlib
 import functools
 from dataclasses import dataclass, field
 
@@ -38,12 +39,12 @@ class SegmentationConfig:
     """RANSAC inlier distance; at least ``noise_sigmas`` times the sensor noise at the
     plane's distance (``depth_noise_sigma``)."""
     ransac_iterations: int = 300
-    ransac_points: int = 0
-    """When > 0, RANSAC searches for each plane among at most this many of the points (an
-    even subsample), then counts the plane's inliers on all of them and refits the plane to
-    those: several times faster, but on noisy depth the plane can differ slightly from the
-    full search's, and with it the masks, the features that fire and the models learned
-    (see the README). 0: search the full (strided) cloud."""
+    ransac_points: int = 6000
+    """RANSAC searches for each plane among at most this many of the points (an even
+    subsample); the plane's inliers are then counted on all of them and the plane refitted
+    (``refits``), which settles it where the full search's settles (within 0.1 mm on the
+    rendered and real frames of ``tests/test_fast_paths.py``). 0: search the full (strided)
+    cloud."""
     min_plane_fraction: float = 0.05
     """A candidate plane must hold this fraction of the valid points."""
     max_planes: int = 4
@@ -78,8 +79,14 @@ class SegmentationConfig:
     dilation: int = 5
     """Mask dilation radius (pixels)."""
     seed: int = 0
-    """RANSAC seed (open3d's multi-threaded RANSAC can still return a slightly different
-    plane from run to run on some frames)."""
+    """RANSAC seed. RANSAC runs on one thread (open3d's multi-threaded RANSAC returns
+    another plane from run to run on some frames)."""
+    refits: int = 10
+    """After RANSAC, the plane is refitted by least squares to the inliers of the last fit
+    this many times (its inliers counted on all points): it settles on the plane of the
+    surface, the same whichever of its many near-equal hypotheses RANSAC returned (at
+    another resolution, on a subsample, with another seed). 1: one refit to RANSAC's own
+    inliers."""
     reference_width: int = 640
     """Image width (pixels) the pixel sizes above are given for."""
 
@@ -205,11 +212,14 @@ def candidate_planes(frame: RgbdFrame, config: SegmentationConfig) -> list[np.nd
         z = float(np.median(rest[:, 2]))
         dist = max(config.plane_distance, config.noise_sigmas * float(depth_noise_sigma(z)))
         inliers = _ransac_inliers(rest, dist, config)
+        if inliers.sum() / len(p_C) < config.min_plane_fraction:
+            best_fraction = max(best_fraction, inliers.sum() / len(p_C))
+            break
+        plane, inliers = _settle(rest, inliers, dist, config.refits)
         fraction = inliers.sum() / len(p_C)
         best_fraction = max(best_fraction, fraction)
         if fraction < config.min_plane_fraction:
             break
-        plane = _refit(rest[inliers])
         if plane[3] < 0:  # the camera (origin) must be on the positive side
             plane = -plane
         # A second fit of the same surface (a table is seldom flat to the millimetre, and
@@ -239,13 +249,41 @@ def _ransac_inliers(points: np.ndarray, dist: float, config: SegmentationConfig)
         step = int(np.ceil(len(points) / config.ransac_points))
     sample = points[::step]
     cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(sample))
-    model, idx = cloud.segment_plane(dist, 3, config.ransac_iterations)
+    with _one_open3d_thread():
+        model, idx = cloud.segment_plane(dist, 3, config.ransac_iterations)
     if step == 1:
         inliers = np.zeros(len(points), bool)
         inliers[np.asarray(idx, dtype=np.int64)] = True
         return inliers
     n = np.asarray(model, dtype=np.float64)
     return np.abs(points @ n[:3] + n[3]) <= dist * np.linalg.norm(n[:3])
+
+
+@contextlib.contextmanager
+def _one_open3d_thread():
+    """open3d on one thread: its parallel RANSAC draws its hypotheses in an order that
+    depends on the threads' timing, so the seed alone does not fix the plane."""
+    before = o3d.utility.get_max_threads()
+    o3d.utility.set_max_threads(1)
+    try:
+        yield
+    finally:
+        o3d.utility.set_max_threads(before)
+
+
+def _settle(
+    points: np.ndarray, inliers: np.ndarray, dist: float, refits: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """The least-squares plane of ``inliers``, refitted ``refits`` times to the points
+    within ``dist`` of the last fit (or until they no longer change): (plane, inliers)."""
+    plane = _refit(points[inliers])
+    for _ in range(refits - 1):
+        new = np.abs(points @ plane[:3] + plane[3]) <= dist
+        if new.sum() < 3 or np.array_equal(new, inliers):
+            break
+        inliers = new
+        plane = _refit(points[inliers])
+    return plane, inliers
 
 
 def _refit(points: np.ndarray) -> np.ndarray:
