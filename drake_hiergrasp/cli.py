@@ -680,6 +680,12 @@ def _read_mask(path: Path, label: int | None) -> np.ndarray:
     default=None,
     help="Fraction of the depth points a candidate table plane must hold (default: the model's).",
 )
+@click.option(
+    "--contact/--no-contact",
+    default=True,
+    help="Slide the grasp along its thumb-index line onto the object's observed surface "
+    "(default); --no-contact: the grasp as the features voted it.",
+)
 @out_option("predict")
 @force_option
 @click.pass_context
@@ -700,6 +706,7 @@ def predict(
     mask_path,
     mask_label,
     min_plane_fraction,
+    contact,
     out,
     force,
 ):
@@ -712,6 +719,7 @@ def predict(
 
     import torch
 
+    from drake_hiergrasp.features.contact import ContactConfig
     from drake_hiergrasp.features.model_io import load_model
     from drake_hiergrasp.features.selection import grasp_in_scene
     from drake_hiergrasp.figures import save_prediction
@@ -748,7 +756,9 @@ def predict(
         target = Target(mask=_read_mask(mask_path, mask_label))
     m0 = models[0]
     net = make_backbone(m0.backbone, roles=tuple(m0.roles))
-    result = grasp_in_scene(models, net, frame, target)
+    result = grasp_in_scene(
+        models, net, frame, target, contact=ContactConfig() if contact else None
+    )
     out = _fresh_dir(out, "predict", force)
     c = result.choice
     data = {
@@ -760,6 +770,7 @@ def predict(
         "objects": [{"box": list(b), "conv5_scores": s} for b, s in zip(c.boxes, c.scores)],
         "grasp_found": result.prediction is not None,
         "reason": result.reason,
+        "contact_shift_m": result.shift if contact else None,
     }
     scores = ", ".join(f"{t} {v:.2f}" for t, v in c.scores[c.object_index].items())
     chose = f"object {c.object_index} of {len(c.boxes)} at box {list(c.boxes[c.object_index])}"

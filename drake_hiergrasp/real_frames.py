@@ -27,6 +27,7 @@ from pydrake.math import RigidTransform, RotationMatrix
 
 from drake_hiergrasp.dataset.demonstration import grasp_targets
 from drake_hiergrasp.errors import FrameError
+from drake_hiergrasp.features.contact import ContactConfig
 from drake_hiergrasp.features.plausibility import Plausibility, plausibility
 from drake_hiergrasp.features.selection import grasp_in_scene
 from drake_hiergrasp.perception.segmentation import Target, segment_object
@@ -168,6 +169,8 @@ class TargetResult:
     crashed: str | None = None
     resolution_shift_cm: float | None = None
     """Largest tip/hand shift between the frame and the same frame at half resolution."""
+    contact_shift_cm: float = 0.0
+    """How far the grasp was slid onto the observed surface (``features.contact``)."""
 
 
 def downscale(frame: RgbdFrame, factor: int = 2) -> RgbdFrame:
@@ -192,14 +195,19 @@ def downscale(frame: RgbdFrame, factor: int = 2) -> RgbdFrame:
 
 
 def evaluate_target(
-    t: RealTarget, frame: RgbdFrame, models: dict, backbone, resolution_check: bool = False
+    t: RealTarget,
+    frame: RgbdFrame,
+    models: dict,
+    backbone,
+    resolution_check: bool = False,
+    contact: ContactConfig | None = ContactConfig(),  # noqa: B008 - frozen
 ) -> TargetResult:
-    """Grasps ``t`` with the model of its type, judges it, and asks both models which
-    type it is."""
+    """Grasps ``t`` with the model of its type (``contact``: then slid onto the observed
+    surface, ``grasp_in_scene``), judges it, and asks both models which type it is."""
     res = TargetResult(t.key, t.source, t.object_type)
     model = models[t.object_type]
     try:
-        sg = grasp_in_scene([model], backbone, frame, t.target())
+        sg = grasp_in_scene([model], backbone, frame, t.target(), contact=contact)
     except FrameError as e:
         res.reason = str(e)
         return res
@@ -212,6 +220,7 @@ def evaluate_target(
         return res
     pts = sg.prediction.points_C
     res.grasp = True
+    res.contact_shift_cm = 100 * sg.shift
     res.points_C = {k: v.tolist() for k, v in pts.items()}
     plane = sg.segmentation.plane_C
     res.below_table = any(float(pts[k] @ plane[:3] + plane[3]) < -0.005 for k in pts)
@@ -235,7 +244,7 @@ def evaluate_target(
         else:
             st = Target(roi=tuple(int(round(x / 2)) for x in st.roi))
         try:
-            s2 = grasp_in_scene([model], backbone, small, st)
+            s2 = grasp_in_scene([model], backbone, small, st, contact=contact)
             if s2.prediction is not None:
                 p2 = s2.prediction.points_C
                 res.resolution_shift_cm = 100 * max(
@@ -291,7 +300,12 @@ HELD_OUT = ("deepim_demo", "uoc_demo", "osd_uoais")
 
 
 def run_benchmark(
-    targets: list[RealTarget], models: dict, backbone, root: Path, pictures: Path | None = None
+    targets: list[RealTarget],
+    models: dict,
+    backbone,
+    root: Path,
+    pictures: Path | None = None,
+    contact: ContactConfig | None = ContactConfig(),  # noqa: B008 - frozen
 ) -> list[dict]:
     """Evaluates every target (one row each, ``TargetResult`` fields plus ``held_out``);
     with ``pictures``, one PNG per frame with its grasps drawn. A target whose evaluation
@@ -300,7 +314,7 @@ def run_benchmark(
 
     rows = []
     for key, ts in tqdm(by_frame(targets).items(), desc="real frames", unit="frame"):
-        frame_rows = evaluate_frame(key, ts, models, backbone, root)
+        frame_rows = evaluate_frame(key, ts, models, backbone, root, contact)
         rows.extend(frame_rows)
         if pictures is not None:
             draw_frame_rows(pictures, root, key, frame_rows)
@@ -316,7 +330,12 @@ def by_frame(targets: list[RealTarget]) -> dict[str, list[RealTarget]]:
 
 
 def evaluate_frame(
-    key: str, targets: list[RealTarget], models: dict, backbone, root: Path
+    key: str,
+    targets: list[RealTarget],
+    models: dict,
+    backbone,
+    root: Path,
+    contact: ContactConfig | None = ContactConfig(),  # noqa: B008 - frozen
 ) -> list[dict]:
     """``run_benchmark``'s rows of one frame (``"<source>/<frame>"`` under ``root``)."""
     import traceback
@@ -326,7 +345,7 @@ def evaluate_frame(
     for t in targets:
         try:
             big = frame.depth.shape[1] >= 1280
-            r = evaluate_target(t, frame, models, backbone, resolution_check=big).__dict__
+            r = evaluate_target(t, frame, models, backbone, big, contact).__dict__
         except Exception as e:  # a crash is a result to report, not to hide
             r = TargetResult(t.key, t.source, t.object_type).__dict__
             r["crashed"] = f"{type(e).__name__}: {e}"

@@ -63,11 +63,15 @@ def marked_targets() -> dict:
     return json.loads(MARKED.read_text())["frames"]
 
 
-def frames_worker(model_files: dict, backbone: str, targets: list, root: str) -> dict:
+def frames_worker(
+    model_files: dict, backbone: str, targets: list, root: str, contact: bool = True
+) -> dict:
     """``setup`` of a real-frame worker (once per process): the backbone, the models (their
-    ``.npz`` bytes) and the targets by frame; the frames are read from ``root``."""
+    ``.npz`` bytes) and the targets by frame; the frames are read from ``root``;
+    ``contact``: grasps slid onto the observed surface (``features.contact``)."""
     import torch
 
+    from drake_hiergrasp.features.contact import ContactConfig
     from drake_hiergrasp.perception.backbones import make_backbone
 
     torch.set_num_threads(1)
@@ -76,13 +80,16 @@ def frames_worker(model_files: dict, backbone: str, targets: list, root: str) ->
         "models": load_models(model_files),
         "targets": by_frame(targets),
         "root": Path(root),
+        "contact": ContactConfig() if contact else None,
     }
 
 
 def frame_job(state: dict, job: dict) -> dict:
     """``work`` of a real-frame worker: the benchmark's rows of one frame."""
     key = job["frame"]
-    rows = evaluate_frame(key, state["targets"][key], state["models"], state["net"], state["root"])
+    rows = evaluate_frame(
+        key, state["targets"][key], state["models"], state["net"], state["root"], state["contact"]
+    )
     return {"rows": rows}
 
 
@@ -98,7 +105,7 @@ def benchmark(targets, models, args, pictures, runner, signature=None) -> list[d
         frame_job,
         runner,
         setup=frames_worker,
-        shared=(model_files, args.backbone, targets, str(args.data)),
+        shared=(model_files, args.backbone, targets, str(args.data), args.contact == "on"),
         signature=signature,
         desc="real frames",
     )
@@ -136,6 +143,14 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
         action="store_true",
         help="also learn from the posed deepim_demo targets as real demonstrations "
         "('hiergrasp demos import'), leaving out each deepim_demo frame's own",
+    )
+    p.add_argument(
+        "--contact",
+        choices=("on", "off"),
+        default="on",
+        help="slide each grasp along its thumb-index line onto the object's observed "
+        "surface (features.contact; default on, chosen on the development sources; off: "
+        "the grasp as the features voted it)",
     )
     add_runner_options(p, workers=0)
     p.add_argument(
@@ -227,6 +242,7 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
         t1 = time.perf_counter()
         signature = {
             "data": str(args.data),
+            "contact": args.contact,
             "models": {
                 t: hashlib.sha256(model_bytes(m)).hexdigest()[:16] for t, m in models.items()
             },

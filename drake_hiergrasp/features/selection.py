@@ -17,6 +17,7 @@ import numpy as np
 
 from drake_hiergrasp.errors import LearningError, NoGraspError
 from drake_hiergrasp.features import parallel
+from drake_hiergrasp.features.contact import ContactConfig, touch_surface
 from drake_hiergrasp.features.model import GraspModel, GraspPrediction
 from drake_hiergrasp.features.prediction import conv5_score, predict
 from drake_hiergrasp.features.tracing import Tracer, perceive_and_trace
@@ -111,6 +112,8 @@ class SceneGrasp:
     """The frame as perceived (``working_frame``: pixels, masks and boxes refer to it)."""
     scale: float = 1.0
     """Its pixels per pixel of the frame given."""
+    shift: float = 0.0
+    """How far ``contact`` slid the grasp along its thumb-index line (m)."""
 
     @property
     def object_mask(self) -> np.ndarray:
@@ -124,6 +127,7 @@ def grasp_in_scene(
     frame: RgbdFrame,
     target: Target | None = None,
     max_objects: int = 8,
+    contact: ContactConfig | None = ContactConfig(),  # noqa: B008 - frozen
 ) -> SceneGrasp:
     """Grasp points for one object of a real or rendered scene (perceived at the models'
     working resolution, ``working_frame``).
@@ -132,7 +136,10 @@ def grasp_in_scene(
     object region on the table is scored and the features choose (``choose_object``).
     With several models (one per grasp type) the type whose conv-5 features respond most
     on the object is used. Frame problems (no table, nothing at the target) raise
-    ``FrameError``; a prediction that finds no grasp is returned with its reason."""
+    ``FrameError``; a prediction that finds no grasp is returned with its reason. The grasp
+    is then slid along its thumb-index line onto the object's observed surface
+    (``features.contact.touch_surface``; ``SceneGrasp.shift`` says how far; ``contact=None``:
+    the grasp as the features voted it)."""
     frame, s = working_frame(frame, models[0].perception.working_width)
     if target is not None:
         target = target.scaled(s, frame.depth.shape)
@@ -144,4 +151,10 @@ def grasp_in_scene(
         prediction = predict(model, backbone, tracer=choice.tracer)
     except NoGraspError as e:
         return SceneGrasp(choice, seg, None, str(e), model, frame, s)
-    return SceneGrasp(choice, seg, prediction, None, model, frame, s)
+    shift = 0.0
+    if contact is not None:
+        obj = seg.objects[choice.object_index]
+        c = touch_surface(prediction.points_C, frame.depth, frame.K, obj, seg.plane_C, contact)
+        prediction = GraspPrediction(c.points_C, prediction.votes, prediction.perception)
+        shift = c.shift
+    return SceneGrasp(choice, seg, prediction, None, model, frame, s, shift)
