@@ -7,6 +7,8 @@ from drake_hiergrasp.experiments import grasp_trials
 from drake_hiergrasp.experiments.grasp_trials import (
     DEVELOPMENT_SEEDS,
     TEST_SEEDS,
+    failure_lines,
+    failure_table,
     job_id,
     main,
     summarize,
@@ -64,6 +66,46 @@ def test_summary_counts_successes_rates_and_reasons():
         "point-cloud": {"object slipped": 1},
         "hier-feat": {"knocked over": 1},
     }
+
+
+def test_failures_split_into_perception_and_control(small_dataset):
+    """A failed trial's targets far from the grasp rule's on the true pose (here 6 cm) make
+    a perception failure; targets on it (1 cm off) a control failure."""
+    from drake_hiergrasp.dataset.store import GraspDataset
+
+    with GraspDataset.open(small_dataset) as ds:
+        rec = ds[ds.select(split="novel")[0]]
+    X_WC = rec.frame.X_WC
+    truth = {"thumb_tip": X_WC.multiply(rec.p_CT), "index_tip": X_WC.multiply(rec.p_CI)}
+
+    def trial(offset, success, reason=""):
+        t = _trial(7001, rec.object_name, rec.object_type, "hier-feat", success, reason)
+        targets = {k: (v + [offset, 0, 0]).tolist() for k, v in truth.items()}
+        t["result"]["targets"] = targets | {"hand_frame": targets["thumb_tip"]}
+        return t | {"dataset": str(small_dataset), "record": rec.record_id}
+
+    results = [
+        trial(0.06, False, "object slipped: it rose 1 cm"),
+        trial(0.01, False, "object slipped: it rose 2 cm"),
+        trial(0.01, False, "knocked over: 30 deg"),
+        trial(0.02, True),
+        _trial(7001, rec.object_name, rec.object_type, "hier-feat", False, "no grasp: ..."),
+    ]
+    table = failure_table(results)["hier-feat"]
+    assert table["object slipped"] == {
+        "trials": 2,
+        "perception": 1,
+        "control": 1,
+        "no_targets": 0,
+        "median_tip_error_cm": pytest.approx(3.5, abs=1e-6),
+    }
+    assert table["knocked over"]["control"] == 1
+    assert table["success"]["median_tip_error_cm"] == pytest.approx(2.0, abs=1e-6)
+    assert table["no grasp"]["no_targets"] == 1
+    assert any(
+        "| hier-feat | object slipped | 2 | 1 | 1 | 3.5 |" in line
+        for line in failure_lines({"hier-feat": table})
+    )
 
 
 def test_a_test_trial_is_named_by_its_seed():

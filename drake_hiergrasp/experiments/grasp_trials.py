@@ -163,6 +163,83 @@ def summarize(results: list[dict]) -> dict:
     }
 
 
+PERCEPTION_ERROR = 0.04
+"""A failed trial whose larger tip target error (against the grasp rule on the object's
+true pose) exceeds this (m) counts as perception's failure in ``failure_table``; within
+it, as the controller's. Twice the real-frame benchmark's surface distance: successful
+hier-feat trials have a median error of about 2.5 cm, so errors of that size are ones the
+controller copes with."""
+
+
+def tip_errors(results: list[dict]) -> list[float | None]:
+    """Per trial, the larger distance (m) of its thumb and index targets from the grasp
+    rule's on the object's true pose (the scene record's demonstration targets); None
+    where the trial had no targets or its record holds no demonstration."""
+    from drake_hiergrasp.dataset.store import GraspDataset
+
+    out: list[float | None] = [None] * len(results)
+    by_file: dict = defaultdict(list)
+    for k, j in enumerate(results):
+        if j["result"].get("targets") and j.get("dataset") and j.get("record"):
+            by_file[j["dataset"]].append(k)
+    for path, ks in by_file.items():
+        with GraspDataset.open(path) as ds:
+            for k in ks:
+                r = ds[ds.index_of(results[k]["record"])]
+                X_WC = r.frame.X_WC
+                truth = {"thumb_tip": X_WC.multiply(r.p_CT), "index_tip": X_WC.multiply(r.p_CI)}
+                got = results[k]["result"]["targets"]
+                if not all(np.all(np.isfinite(v)) for v in truth.values()):
+                    continue
+                out[k] = max(float(np.linalg.norm(np.asarray(got[t]) - truth[t])) for t in truth)
+    return out
+
+
+def failure_table(results: list[dict]) -> dict:
+    """Failures by method and reason, each split into perception's (a tip target more
+    than ``PERCEPTION_ERROR`` from the grasp rule's) and the controller's (targets
+    within it), with the median of the larger tip error (cm); successes' median beside
+    them for scale."""
+    errs = tip_errors(results)
+    table: dict = defaultdict(lambda: defaultdict(list))
+    for j, e in zip(results, errs):
+        r = j["result"]
+        reason = "success" if r["success"] else r["reason"].split(":")[0]
+        table[j["method"]][reason].append(e)
+
+    def row(es):
+        known = [e for e in es if e is not None]
+        return {
+            "trials": len(es),
+            "perception": sum(e > PERCEPTION_ERROR for e in known),
+            "control": sum(e <= PERCEPTION_ERROR for e in known),
+            "no_targets": len(es) - len(known),
+            "median_tip_error_cm": 100 * float(np.median(known)) if known else None,
+        }
+
+    return {m: {reason: row(es) for reason, es in v.items()} for m, v in table.items()}
+
+
+def failure_lines(table: dict) -> list[str]:
+    """``failure_table`` as Markdown."""
+    lines = [
+        f"Failures by reason: perception's (a tip target more than "
+        f"{100 * PERCEPTION_ERROR:.0f} cm from the grasp rule's on the true pose) or the "
+        "controller's (targets within it); the larger tip error's median:",
+        "",
+        "| method | outcome | trials | perception | control | median tip error (cm) |",
+        "|---|---|---|---|---|---|",
+    ]
+    for m, v in table.items():
+        for reason in sorted(v, key=lambda x: (x == "success", x)):
+            r = v[reason]
+            med = "-" if r["median_tip_error_cm"] is None else f"{r['median_tip_error_cm']:.1f}"
+            lines.append(
+                f"| {m} | {reason} | {r['trials']} | {r['perception']} | {r['control']} | {med} |"
+            )
+    return lines
+
+
 def run_trials(
     jobs: list[dict], runner, model_files: dict, backbone: str, signature: dict
 ) -> list[dict]:
@@ -358,6 +435,7 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
         "ran_on": runner.where,
         "paper": PAPER,
         "development_seeds": list(DEVELOPMENT_SEEDS),
+        "failure_table": failure_table(results),
     }
     if args.test:
         per_seed = {seed: summarize([j for j in results if j["seed"] == seed]) for seed in seeds}
@@ -409,6 +487,8 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
         + [
             "Failure reasons: "
             + "; ".join(f"{m}: {dict(v)}" for m, v in result["failure_reasons"].items()),
+            "",
+            *failure_lines(result["failure_table"]),
             "",
             "Realtime factor per trial (perception excluded): "
             + (
