@@ -231,7 +231,12 @@ def test_per_type_defaults_are_yaml_on_the_dataclass_defaults():
     assert box.preshape.tucked == {"left_ring_joint0": 1.9, "left_little_joint0": 1.9}
     # Only the fields in the files differ from the defaults.
     default = ControllerConfig()
-    assert dataclasses.replace(cyl, arm=default.arm, preshape=default.preshape) == default
+    assert (cyl.close.delta, cyl.close.squeeze) == (0.8, 0.04)
+    assert (box.close.delta, box.close.squeeze) == (default.close.delta, default.close.squeeze)
+    assert (
+        dataclasses.replace(cyl, arm=default.arm, preshape=default.preshape, close=default.close)
+        == default
+    )
     assert controller_for("sphere") == box
     cfg = load_controller_config(CONTROLLERS_DIR / "cuboid.yaml", "hand: {timeout: 0.5}")
     assert cfg.hand.timeout == 0.5 and cfg.preshape.opening == 0.05
