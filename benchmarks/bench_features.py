@@ -14,8 +14,9 @@ this code ``--rounds`` times; a figure is the median over the rounds. Prediction
 time (steadier on a machine shared with other work); its breakdown times the steps of
 ``predict`` one by one, in CPU time (segmentation, crop and masked forward pass, the paths' layer-to-layer
 gradients, the back-propagation to the image and the 3D location, voting and the checks).
-Both sides predict with the model the base learned (so prediction is compared on one model);
-the models each side learns are compared feature by feature and offset by offset.
+Both sides predict with the model the base learned (so prediction is compared on one model;
+``--own-models``: each with its own, as a model carries its perception settings); the models
+each side learns are compared feature by feature and offset by offset.
 Learning and prediction use one torch thread per process, learning ``--workers`` processes.
 
 Table removal fits its planes with open3d's RANSAC, which does not give the same plane to
@@ -245,6 +246,12 @@ def main() -> None:
     p.add_argument("--type", default="cuboid", help="grasp type learned and predicted")
     p.add_argument("--cv", action="store_true", help="also the 12-fold cross-validation")
     p.add_argument("--rounds", type=int, default=1)
+    p.add_argument(
+        "--own-models",
+        action="store_true",
+        help="each side predicts with the model it learned (a model carries its perception "
+        "settings, so the base's model would run the base's table removal on this side)",
+    )
     p.add_argument("--child", help=argparse.SUPPRESS)
     p.add_argument("--save-model", help=argparse.SUPPRESS)
     p.add_argument("--use-model", help=argparse.SUPPRESS)
@@ -261,6 +268,8 @@ def main() -> None:
             for name, checkout in sides.items():
                 first = not Path(shared).exists()
                 extra = ["--save-model", shared] if first else ["--use-model", shared]
+                if args.own_models:
+                    extra = []
                 runs[name].append(_run(checkout, args, extra))
     rows = []
 
