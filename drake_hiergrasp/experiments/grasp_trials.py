@@ -473,7 +473,8 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
         [
             "# Diagnosis: the grasp trials with the demonstrations' own targets"
             if args.oracle
-            else "# Check: the grasp trials at other random poses (not used to tune anything)"
+            else "# Development check: the grasp trials at 3 other random poses per object "
+            f"(seed {VALIDATION_SEED}, a development seed: settings were chosen on it too)"
             if args.validation
             else "# Table III on the test poses: simulated grasp trials on novel objects"
             if args.test
