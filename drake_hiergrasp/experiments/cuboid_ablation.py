@@ -42,6 +42,7 @@ from drake_hiergrasp.perception.masked_cnn import CropConfig, PerceptionConfig
 
 VARIANTS: dict[str, dict] = {
     "paper": {},
+    "anchor": {"anchor": True},
     "peak": {"locate_by": "peak"},
     "top": {"locate_by": "top"},
     "top20": {"locate_by": "top", "locate_top_fraction": 0.2},
@@ -58,6 +59,7 @@ VARIANTS: dict[str, dict] = {
 
 DESCRIPTION = {
     "paper": "the paper's method: gradient-weighted mean, 227 px crop, fire7/8/9",
+    "anchor": "voted points moved onto the object's observed extent (features.anchoring)",
     "peak": "feature at its smoothed gradient's maximum (locate_by=peak)",
     "top": "mean of the strongest 5 % of the gradient pixels (locate_by=top)",
     "top20": "mean of the strongest 20 % of the gradient pixels",
@@ -83,9 +85,9 @@ PAPER_TABLE_I = {
 PAPER_TABLE_II = {"single_cm": 1.719, "clutter_failures": 2}
 
 
-RULE_KEYS = ("locate_by", "locate_top_fraction", "locate_edge_px")
-"""The variant keys that change only where features are located (such variants share one
-run's traced paths: ``Tracer``'s ``also`` rules)."""
+RULE_KEYS = ("locate_by", "locate_top_fraction", "locate_edge_px", "anchor")
+"""The variant keys that change only where features are located, or what is done with
+their votes (such variants share one run's traced paths: ``Tracer``'s ``also`` rules)."""
 
 
 def variant(name: str) -> dict:
@@ -104,7 +106,8 @@ def describe(name: str) -> str:
 
 
 def _feature_config(variant: dict) -> FeatureConfig:
-    return FeatureConfig(**{k: variant[k] for k in RULE_KEYS if k in variant})
+    # Every idea is measured against the paper's method: anchoring only where asked.
+    return FeatureConfig(**({"anchor": False} | {k: variant[k] for k in RULE_KEYS if k in variant}))
 
 
 def evaluator(dataset: str, variant: dict, also_rules: tuple = ()) -> Evaluator:

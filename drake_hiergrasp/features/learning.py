@@ -34,6 +34,7 @@ import torch
 
 from drake_hiergrasp.errors import LearningError
 from drake_hiergrasp.features import parallel
+from drake_hiergrasp.features.anchoring import learn_anchors, perceived_extent
 from drake_hiergrasp.features.model import (
     EFFECTORS,
     VOTING,
@@ -463,7 +464,17 @@ class FeatureLearner:
             posture=hand_posture(records, R_CT),
             conv5_reference=[float(np.mean([t.conv5_max(f)[1] for t in tracers])) for f in conv5],
             voting=strategy.voting,
+            anchors=self._anchors(records, tracers) if cfg.anchor else None,
         )
+
+    @staticmethod
+    def _anchors(records: list, tracers: list[Tracer]):
+        """Where the demonstrated points lie on each demonstration's observed object."""
+        demos = []
+        for r, t in zip(records, tracers):
+            points = {"hand_frame": r.p_CH, "thumb_tip": r.p_CT, "index_tip": r.p_CI}
+            demos.append((points, perceived_extent(t.p, (r.p_CT + r.p_CI) / 2)))
+        return learn_anchors(demos)
 
     def locate(
         self,

@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from drake_hiergrasp.errors import LearningError
+from drake_hiergrasp.features.anchoring import Anchors
 from drake_hiergrasp.features.tracing import LocateRule
 from drake_hiergrasp.perception.backbones import Backbone
 from drake_hiergrasp.perception.masked_cnn import Perception, PerceptionConfig
@@ -62,6 +63,10 @@ class FeatureConfig:
     """Share (0..1] of the in-mask pixels with a positive gradient that 'top' keeps."""
     locate_edge_px: int = 3
     """Half width (crop pixels) of the silhouette and crease band that 'edge' keeps."""
+    anchor: bool = True
+    """Whether the model learns where its grasp points lie on the object's observed extent
+    and prediction moves the voted points there (``features.anchoring``); False: the
+    paper's vote alone. Chosen on the development renders (see the README)."""
 
     def locate_rule(self) -> LocateRule:
         """The ``LocateRule`` of ``locate_by`` and its parameters."""
@@ -109,6 +114,9 @@ class GraspModel:
     response-weighted mean of all votes (paper Section IV-C); 'strongest', the votes of
     the single strongest feature alone (the conv5-max comparison of Table II). Set by the
     learning strategy; not stored in model files (the method determines it)."""
+    anchors: Anchors | None = None
+    """Where the demonstrated points lay on the object's extent (``features.anchoring``),
+    or None: the vote is used as it is (``FeatureConfig.anchor`` off, or older models)."""
 
 
 @dataclass
@@ -147,6 +155,9 @@ class GraspPrediction:
     points_C: dict[str, np.ndarray]
     votes: dict[str, list[Vote]]
     perception: Perception | None = None
+    anchor_shift_C: dict[str, np.ndarray] | None = None
+    """How far anchoring moved each voted point (``features.anchoring``; None: not
+    anchored)."""
 
     def points_W(self, X_WC) -> dict[str, np.ndarray]:
         return {k: X_WC.multiply(v) for k, v in self.points_C.items()}

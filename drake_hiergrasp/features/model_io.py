@@ -25,6 +25,14 @@ import numpy as np
 
 from drake_hiergrasp import __version__
 from drake_hiergrasp.errors import RIGID_TOL, ModelFileError, check_rigid, is_finite_number
+from drake_hiergrasp.features.anchoring import AXES as ANCHOR_AXES
+from drake_hiergrasp.features.anchoring import (
+    HORIZONTAL_ANCHORS,
+    TIPS,
+    UP_ANCHORS,
+    AnchorConfig,
+    Anchors,
+)
 from drake_hiergrasp.features.learning import STRATEGIES
 from drake_hiergrasp.features.model import (
     EFFECTORS,
@@ -64,6 +72,7 @@ def save_model(model: GraspModel, path: str | Path, overwrite: bool = False) -> 
         "config": dataclasses.asdict(model.config),
         "conv5": model.conv5,
         "conv5_reference": model.conv5_reference,
+        "anchors": None if model.anchors is None else model.anchors.to_json(),
         "tree": model.tree,
         "training_records": model.training_records,
         "perception": dataclasses.asdict(model.perception),
@@ -111,7 +120,7 @@ OBJECT_TYPES = ("cylinder", "cuboid")
 POSITIVE = {"n5", "n4", "n3", "n", "eps", "min_votes", "min_records", "stride", "size"}
 POSITIVE |= {"ransac_iterations", "plane_distance", "max_height", "min_side"}
 FRACTIONS = {"min_located_fraction", "min_plane_fraction", "ring_fraction"}
-FRACTIONS |= {"locate_top_fraction"}
+FRACTIONS |= {"locate_top_fraction", "quantile"}
 CHOICES = {"keep": ("all", "largest"), "locate_by": LOCATE_BY}
 MAX_OFFSET_M = 1.0
 """A feature-to-effector offset longer than this (m) is refused as nonsense."""
@@ -428,7 +437,45 @@ def _model_from(path: Path, meta: dict, arrays: dict, backbone: str | None) -> G
         posture=posture,
         conv5_reference=_reference(meta.get("conv5_reference"), len(conv5), path),
         voting=STRATEGIES[method].voting,
+        anchors=_anchors(c, meta.get("anchors")),
     )
+
+
+def _anchors(c: _Checker, d) -> Anchors | None:
+    """The optional ``anchors`` (``features.anchoring``): a rule (anchor name, offset) per
+    end effector and axis, offsets within ``MAX_OFFSET_M`` (fractions of the top within
+    [0, 2])."""
+    if d is None:
+        return None
+    if not isinstance(d, dict):
+        c.fail("anchors", f"must be an object, got {type(d).__name__}")
+    config = c.dataclass_(AnchorConfig, c.get(d, "config", "anchors.config"), "anchors.config")
+    snap = c.get(d, "snap", "anchors.snap")
+    if not isinstance(snap, bool):
+        c.fail("anchors.snap", f"must be true or false, got {snap!r}")
+    rules_in = c.get(d, "rules", "anchors.rules")
+    points = EFFECTORS + ((TIPS,) if isinstance(rules_in, dict) and TIPS in rules_in else ())
+    if not isinstance(rules_in, dict) or set(rules_in) != set(points):
+        c.fail("anchors.rules", f"must have one entry per end effector {EFFECTORS} (and {TIPS})")
+    rules = {}
+    for e in points:
+        r = rules_in[e]
+        if not isinstance(r, dict) or set(r) != set(ANCHOR_AXES):
+            c.fail(f"anchors.rules.{e}", f"must have one rule per axis {ANCHOR_AXES}")
+        rules[e] = {}
+        for axis in ANCHOR_AXES:
+            f = f"anchors.rules.{e}.{axis}"
+            rule = c.list_(r[axis], f)
+            names = UP_ANCHORS if axis == "up" else HORIZONTAL_ANCHORS
+            if len(rule) != 2 or not is_finite_number(rule[1]):
+                c.fail(f, f"must be [anchor, offset], got {rule!r}")
+            name = c.str_(rule[0], f"{f}[0]", names)
+            limit = 2.0 if name == "fraction" else MAX_OFFSET_M
+            if abs(rule[1]) > limit:
+                c.fail(f"{f}[1]", f"is {rule[1]!r}, beyond {limit}")
+            rules[e][axis] = (name, float(rule[1]))
+    spread = d.get("spread", {})
+    return Anchors(rules, snap, config, spread if isinstance(spread, dict) else {})
 
 
 def _reference(values, n: int, path: Path) -> list[float] | None:

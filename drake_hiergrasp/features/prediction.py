@@ -4,7 +4,8 @@ The model's kept features are traced on the new frame (``features.tracing``); ea
 fires votes for its end effector at its 3D position plus each of its stored grasp offsets
 (turned from the table frame into the camera frame); the grasp point is the
 response-weighted mean of the votes (``GraspModel.voting``: or the strongest feature's
-alone). Grasp points that fail the geometric checks (``features.plausibility``) are not
+alone), then moved onto the object's observed extent where the model learned how
+(``features.anchoring``). Grasp points that fail the geometric checks (``features.plausibility``) are not
 returned: ``NoGraspError`` says why.
 """
 
@@ -17,6 +18,7 @@ import numpy as np
 
 from drake_hiergrasp.errors import LearningError, NoGraspError
 from drake_hiergrasp.features import parallel
+from drake_hiergrasp.features.anchoring import anchor_grasp, perceived_extent
 from drake_hiergrasp.features.model import (
     GraspModel,
     GraspPrediction,
@@ -156,6 +158,11 @@ def predict(
             )
         votes = locate_votes(model, backbone, tracer)
     points = grasp_points(model, votes)
+    shift = None
+    if model.anchors is not None:
+        mid = (points["thumb_tip"] + points["index_tip"]) / 2
+        anchored = anchor_grasp(points, perceived_extent(tracer.p, mid), model.anchors)
+        points, shift = anchored.points_C, anchored.shift_C
     seg = tracer.p.segmentation
     f = tracer.p.frame
     pts = object_points(f.depth, f.K, seg.raw_mask)
@@ -165,4 +172,4 @@ def predict(
         raise NoGraspError(f"no grasp: {reason}")
     keep = _vote_rule(model).keep  # the votes that made the points
     votes = {e: keep(v) for e, v in votes.items() if v}
-    return GraspPrediction(points, votes, tracer.p)
+    return GraspPrediction(points, votes, tracer.p, shift)

@@ -10,6 +10,7 @@ the features were learned at.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
@@ -155,6 +156,6 @@ def grasp_in_scene(
     if contact is not None:
         obj = seg.objects[choice.object_index]
         c = touch_surface(prediction.points_C, frame.depth, frame.K, obj, seg.plane_C, contact)
-        prediction = GraspPrediction(c.points_C, prediction.votes, prediction.perception)
+        prediction = dataclasses.replace(prediction, points_C=c.points_C)
         shift = c.shift
     return SceneGrasp(choice, seg, prediction, None, model, frame, s, shift)

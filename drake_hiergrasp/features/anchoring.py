@@ -1,0 +1,317 @@
+"""Grasp points anchored to the object's observed extent (a refinement after the vote).
+
+The features say where to grasp: which side of the object the hand comes from, along which
+line the thumb and index close, at what height. How far each point lies from the object's
+edges they place less well: a feature sits where its pattern is (often mid-face), and its
+learned offset to the end effector is an average over the training objects, so on a wider
+or narrower box the tips land centimetres from where the grasp rule puts them.
+
+The observed points of the object fix those distances. For each end effector and each of
+three axes of the voted grasp (``grasp``: horizontal, thumb → index; ``side``: horizontal,
+toward the hand; ``up``: the table's normal) learning (``learn_anchors``) measures the
+demonstrated point's offset from a few anchors of the object's extent along that axis (its
+near end, centre and far end; for ``up``: the table, the object's top, or a fraction of the
+top's height) and keeps, per end effector and axis, the anchor whose offset varied least
+over the demonstrations, with the median offset. At test time (``anchor_grasp``) each voted
+point is moved along each axis to that anchor plus that offset, by at most
+``AnchorConfig.max_shift`` (an anchor farther away is likely another object's, and the
+move fades to none at twice that). Where turning the demonstrations' grasp lines onto the nearest side of the
+object's footprint made their offsets more consistent (boxes), the voted line is first
+turned onto the nearest side too.
+
+Everything is in the camera frame C (m).
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+
+import cv2
+import numpy as np
+
+from drake_hiergrasp.features.plausibility import height_above, object_points
+from drake_hiergrasp.perception.masked_cnn import Perception
+
+AXES = ("grasp", "side", "up")
+HORIZONTAL_ANCHORS = ("near", "centre", "far")
+UP_ANCHORS = ("table", "top", "fraction")
+TIPS = "tips"
+"""The tips' midpoint: with ``AnchorConfig.tips_together`` the tips move as a pair along
+the horizontal axes, by its rule."""
+
+
+@dataclass(frozen=True)
+class AnchorConfig:
+    """How the object's extent is measured and how far a point may be moved."""
+
+    quantile: float = 0.02
+    """An extent's ends are these quantiles of the object's points along the axis (and
+    1 minus it): robust to a few stray depth pixels."""
+    min_height: float = 0.01
+    """Object points lower than this above the table are not used (m)."""
+    min_points: int = 50
+    """Fewer object points than this: the grasp is left as voted."""
+    max_shift: float = 0.06
+    """A tip is moved all the way to its anchor along an axis when that is at most this far
+    (m); farther, the extent measured is less likely the grasped object's (clutter), and
+    the move fades, to none at twice this distance."""
+    hand_max_shift: float = 0.10
+    """The same for the hand frame (m)."""
+    tips_together: bool = False
+    """Whether the tips move as a pair along the horizontal axes (by their midpoint's
+    anchor: the voted grasp width is kept), or each by its own (the width is the object's
+    observed extent's)."""
+
+
+@dataclass
+class Anchors:
+    """What ``learn_anchors`` learned: per end effector and axis, (anchor, offset)."""
+
+    rules: dict[str, dict[str, tuple[str, float]]]
+    snap: bool
+    config: AnchorConfig = field(default_factory=AnchorConfig)
+    spread: dict[str, dict[str, float]] = field(default_factory=dict)
+    """Per end effector and axis: the kept anchor's residual on the demonstrations (m, rms)."""
+
+    def to_json(self) -> dict:
+        return {
+            "rules": {
+                e: {a: [n, float(o)] for a, (n, o) in r.items()} for e, r in self.rules.items()
+            },
+            "snap": bool(self.snap),
+            "config": asdict(self.config),
+            "spread": self.spread,
+        }
+
+
+@dataclass(frozen=True)
+class Anchored:
+    """What ``anchor_grasp`` did."""
+
+    points_C: dict[str, np.ndarray]
+    shift_C: dict[str, np.ndarray]
+    """Per end effector, how far it moved (m, camera frame); zero when left as voted."""
+    moved: bool
+    reason: str = ""
+    """Why the grasp was left as voted (empty when it was anchored)."""
+
+
+@dataclass(frozen=True)
+class _Extent:
+    """An object's points above the table, its footprint's sides and its top."""
+
+    points: np.ndarray
+    heights: np.ndarray
+    up: np.ndarray
+    plane: np.ndarray
+
+
+def object_extent(
+    depth: np.ndarray,
+    K: np.ndarray,
+    regions: list[np.ndarray],
+    plane_C: np.ndarray,
+    near_C: np.ndarray,
+    config: AnchorConfig,
+) -> _Extent | None:
+    """The object region nearest ``near_C`` (its points above the table), or None when it
+    has fewer than ``config.min_points`` points."""
+    best, best_d = None, np.inf
+    for mask in regions:
+        P = object_points(depth, K, mask, limit=8000)
+        if len(P) == 0:
+            continue
+        h = height_above(plane_C, P)
+        keep = h > config.min_height
+        if keep.sum() < config.min_points:
+            continue
+        d = float(np.sqrt(((P[keep] - near_C) ** 2).sum(1).min()))
+        if d < best_d:
+            best, best_d = (P[keep], h[keep]), d
+    if best is None:
+        return None
+    n = np.asarray(plane_C[:3], float)
+    up = n / np.linalg.norm(n)
+    return _Extent(best[0], best[1], up, np.asarray(plane_C, float))
+
+
+def perceived_extent(
+    perception: Perception, near_C: np.ndarray, config: AnchorConfig | None = None
+) -> _Extent | None:
+    """``object_extent`` of a perceived frame's object regions (its segmentation's)."""
+    seg, f = perception.segmentation, perception.frame
+    regions = seg.objects or [seg.raw_mask]
+    return object_extent(f.depth, f.K, regions, seg.plane_C, near_C, config or AnchorConfig())
+
+
+def _unit(v: np.ndarray) -> np.ndarray | None:
+    n = float(np.linalg.norm(v))
+    return v / n if n > 1e-6 else None
+
+
+def grasp_axes(points: dict[str, np.ndarray], up: np.ndarray):
+    """(grasp, side) horizontal unit axes of a grasp: thumb → index, and toward the hand
+    frame; None when the tips coincide or the hand is on their line."""
+    p_T, p_I, p_H = points["thumb_tip"], points["index_tip"], points["hand_frame"]
+    t = _unit((p_I - p_T) - ((p_I - p_T) @ up) * up)
+    if t is None:
+        return None
+    e = p_H - (p_T + p_I) / 2
+    e = _unit(e - (e @ up) * up - (e @ t) * t)
+    if e is None:
+        return None
+    return t, e
+
+
+def footprint_sides(ext: _Extent) -> tuple[np.ndarray, np.ndarray]:
+    """The two horizontal directions of the sides of the object's footprint (its points'
+    smallest enclosing rectangle on the table)."""
+    up = ext.up
+    a = _unit(np.cross(up, [1.0, 0.0, 0.0]))
+    if a is None:
+        a = _unit(np.cross(up, [0.0, 1.0, 0.0]))
+    b = np.cross(up, a)
+    xy = np.stack([ext.points @ a, ext.points @ b], 1).astype(np.float32)
+    angle = np.radians(cv2.minAreaRect(xy)[2])
+    u = np.cos(angle) * a + np.sin(angle) * b
+    return u, np.cross(up, u)
+
+
+def _snapped(t: np.ndarray, e: np.ndarray, ext: _Extent) -> tuple[np.ndarray, np.ndarray]:
+    u, v = footprint_sides(ext)
+    t2 = max((u, -u, v, -v), key=lambda x: float(x @ t))
+    e2 = np.cross(ext.up, t2)
+    return t2, e2 * np.sign(e2 @ e)
+
+
+def _anchor_values(ext: _Extent, axes: dict[str, np.ndarray], q: float) -> dict[str, np.ndarray]:
+    """Per axis, the anchors' positions (m along the axis; for 'up', heights)."""
+    out = {}
+    for name in ("grasp", "side"):
+        s = ext.points @ axes[name]
+        lo, hi = np.quantile(s, q), np.quantile(s, 1 - q)
+        out[name] = np.array([lo, (lo + hi) / 2, hi])
+    out["up"] = np.array([0.0, float(np.quantile(ext.heights, 1 - q))])
+    return out
+
+
+def _coordinate(p: np.ndarray, name: str, axes: dict[str, np.ndarray], ext: _Extent) -> float:
+    if name == "up":
+        return float(height_above(ext.plane, p))
+    return float(p @ axes[name])
+
+
+def _target(rule: tuple[str, float], name: str, values: dict[str, np.ndarray]) -> float:
+    anchor, offset = rule
+    v = values[name]
+    if name == "up":
+        return offset * v[1] if anchor == "fraction" else v[UP_ANCHORS.index(anchor)] + offset
+    return v[HORIZONTAL_ANCHORS.index(anchor)] + offset
+
+
+def learn_anchors(
+    demos: list[tuple[dict[str, np.ndarray], _Extent | None]],
+    config: AnchorConfig | None = None,
+) -> Anchors | None:
+    """The anchors of ``demos`` (per demonstration: its end effectors' points and the
+    demonstrated object's extent, ``object_extent``); None when fewer than 2 have both."""
+    config = config or AnchorConfig()
+    usable = [
+        (p | {TIPS: (p["thumb_tip"] + p["index_tip"]) / 2}, x)
+        for p, x in demos
+        if x is not None and grasp_axes(p, x.up) is not None
+    ]
+    if len(usable) < 2:
+        return None
+    # Snap the grasp line onto the footprint's sides only where that makes the
+    # demonstrations more consistent (boxes; not cylinders, whose footprint has no sides).
+    fits = {snap: _fit(usable, snap, config) for snap in (False, True)}
+    snap = min(fits, key=lambda s: sum(v for r in fits[s][1].values() for v in r.values()))
+    rules, spread = fits[snap]
+    return Anchors(rules, snap, config, spread)
+
+
+def _fit(usable: list, snap: bool, config: AnchorConfig):
+    """Per end effector and axis, the anchor with the smallest residual over the
+    demonstrations (rules) and that residual (m, rms)."""
+    rows = []
+    for pts, ext in usable:
+        t, e = grasp_axes(pts, ext.up)
+        if snap:
+            t, e = _snapped(t, e, ext)
+        axes = {"grasp": t, "side": e, "up": ext.up}
+        values = _anchor_values(ext, axes, config.quantile)
+        rows.append(
+            {
+                (k, n): (_coordinate(p, n, axes, ext), values[n])
+                for k, p in pts.items()
+                for n in AXES
+            }
+        )
+    rules, spread = {}, {}
+    for k in usable[0][0]:
+        rules[k], spread[k] = {}, {}
+        for n in AXES:
+            x = np.array([r[(k, n)][0] for r in rows])
+            v = np.array([r[(k, n)][1] for r in rows])
+            candidates = []
+            for j, anchor in enumerate(UP_ANCHORS if n == "up" else HORIZONTAL_ANCHORS):
+                if anchor == "fraction":
+                    top = v[:, 1]
+                    off = float(np.median(x / np.maximum(top, 1e-3)))
+                    res = x - off * top
+                else:
+                    off = float(np.median(x - v[:, j]))
+                    res = x - v[:, j] - off
+                candidates.append((float(np.sqrt(np.mean(res**2))), anchor, off))
+            rms, anchor, off = min(candidates)
+            rules[k][n] = (anchor, off)
+            spread[k][n] = rms
+    return rules, spread
+
+
+def anchor_grasp(points: dict[str, np.ndarray], ext: _Extent | None, anchors: Anchors) -> Anchored:
+    """Moves the voted ``points`` onto the object's extent ``ext`` as ``anchors`` say
+    (see the module docstring); leaves them as voted, with the reason, when the object
+    has too few points or the grasp has no axes."""
+    zero = {k: np.zeros(3) for k in points}
+    if ext is None:
+        return Anchored(dict(points), zero, False, "too few object points above the table")
+    axes0 = grasp_axes(points, ext.up)
+    if axes0 is None:
+        return Anchored(dict(points), zero, False, "the grasp has no thumb-index line")
+    cfg = anchors.config
+    t, e = axes0
+    new = {k: np.asarray(p, float).copy() for k, p in points.items()}
+    if anchors.snap:
+        t, e = _snapped(t, e, ext)
+        # Turn the tips about their midpoint onto the side (width and slope kept).
+        mid = (new["thumb_tip"] + new["index_tip"]) / 2
+        w = new["index_tip"] - new["thumb_tip"]
+        rise = float(w @ ext.up)
+        run = float(np.linalg.norm(w - rise * ext.up))
+        half = 0.5 * (run * t + rise * ext.up)
+        new["thumb_tip"], new["index_tip"] = mid - half, mid + half
+    axes = {"grasp": t, "side": e, "up": ext.up}
+    values = _anchor_values(ext, axes, cfg.quantile)
+
+    def move(p: np.ndarray, rules: dict, n: str, limit: float) -> np.ndarray:
+        d = _target(rules[n], n, values) - _coordinate(p, n, axes, ext)
+        # An anchor farther than the limit is less and less likely this object's
+        # (clutter): the move fades to nothing at twice the limit.
+        return float(np.clip(2 - abs(d) / limit, 0, 1)) * d * axes[n]
+
+    together = cfg.tips_together and TIPS in anchors.rules
+    if together:
+        mid = (new["thumb_tip"] + new["index_tip"]) / 2
+        d = sum(move(mid, anchors.rules[TIPS], n, cfg.max_shift) for n in ("grasp", "side"))
+        new["thumb_tip"], new["index_tip"] = new["thumb_tip"] + d, new["index_tip"] + d
+    for k, p in new.items():
+        rules = anchors.rules.get(k)
+        if rules is None:
+            continue
+        limit = cfg.hand_max_shift if k == "hand_frame" else cfg.max_shift
+        own = ("up",) if together and k != "hand_frame" else AXES
+        new[k] = p + sum(move(p, rules, n, limit) for n in own)
+    shift = {k: new[k] - np.asarray(points[k], float) for k in points}
+    return Anchored(new, shift, True)
