@@ -118,6 +118,8 @@ def trial_job(state: dict, job: dict) -> dict:
     )
     if job.get("max_time"):
         cfg.max_time = float(job["max_time"])
+    if job.get("hand_from_tips") is not None:
+        cfg.hand_from_tips = float(job["hand_from_tips"])
     if job["method"] == "oracle":
         from drake_hiergrasp.dataset.store import GraspDataset
 
@@ -321,6 +323,14 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
         default=None,
         help="simulated seconds before a trial is called off (default: TrialConfig's)",
     )
+    p.add_argument(
+        "--hand-from-tips",
+        type=float,
+        default=None,
+        help="hier-feat's arm target: 0 the conv-4 features' hand-frame vote (the design's), "
+        "1 the hand placed from the predicted tips; between, a blend (default: "
+        "TrialConfig's)",
+    )
     p.add_argument("--models-dir", type=Path, default=Path("data/models"))
     p.add_argument("--html-dir", type=Path, default=Path("results/grasp_trials"))
     p.add_argument(
@@ -404,6 +414,7 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
         jobs = [j for j in jobs if j["object"] in args.objects]
     for j in jobs:
         j["max_time"] = args.max_time
+        j["hand_from_tips"] = args.hand_from_tips
     model_files = {t: (args.models_dir / f"{t}.npz").read_bytes() for t in ("cylinder", "cuboid")}
     signature = {
         "experiment": stem,
@@ -411,6 +422,7 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
         "models": {t: hashlib.sha256(b).hexdigest()[:16] for t, b in model_files.items()},
         "backbone": args.backbone,
         "max_time": args.max_time,
+        "hand_from_tips": args.hand_from_tips,
     }
     t1 = time.perf_counter()
     results = run_trials(jobs, runner, model_files, args.backbone, signature)

@@ -51,7 +51,7 @@ class AnchorConfig:
     """Object points lower than this above the table are not used (m)."""
     min_points: int = 50
     """Fewer object points than this: the grasp is left as voted."""
-    max_shift: float = 0.06
+    max_shift: float = 0.04
     """A tip is moved all the way to its anchor along an axis when that is at most this far
     (m); farther, the extent measured is less likely the grasped object's (clutter), and
     the move fades, to none at twice this distance."""

@@ -1,0 +1,214 @@
+"""features.anchoring: grasp points moved onto the object's observed extent, on constructed
+boxes and cylinders (the table is z = 0, the camera far along -x, up +z)."""
+
+import numpy as np
+import pytest
+
+from drake_hiergrasp.features.anchoring import (
+    AnchorConfig,
+    Anchors,
+    _Extent,
+    anchor_grasp,
+    learn_anchors,
+)
+
+PLANE = np.array([0.0, 0.0, 1.0, 0.0])
+UP = np.array([0.0, 0.0, 1.0])
+RNG = np.random.default_rng(3)
+
+
+def _rot(yaw: float) -> np.ndarray:
+    c, s = np.cos(yaw), np.sin(yaw)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def box(width: float, depth: float, height: float, yaw: float = 0.0, c=(0.6, 0.1)):
+    """The seen points of a box (its top and the face toward the camera) and the grasp
+    rule's points: tips on the front and back faces 3 cm from the left (+y) edge at 0.6 of
+    the height, the hand 6 cm beyond the left face."""
+    R, o = _rot(yaw), np.array([c[0], c[1], 0.0])
+    n = 3000
+    top = np.stack(
+        [
+            RNG.uniform(-depth / 2, depth / 2, n),
+            RNG.uniform(-width / 2, width / 2, n),
+            np.full(n, height),
+        ],
+        1,
+    )
+    front = np.stack(
+        [np.full(n, -depth / 2), RNG.uniform(-width / 2, width / 2, n), RNG.uniform(0, height, n)],
+        1,
+    )
+    P = np.concatenate([top, front]) @ R.T + o
+    y = width / 2 - 0.03
+    z = 0.6 * height
+    local = {
+        "thumb_tip": np.array([-depth / 2, y, z]),
+        "index_tip": np.array([depth / 2, y, z]),
+        "hand_frame": np.array([0.0, width / 2 + 0.06, 0.7 * height]),
+    }
+    return extent(P), {k: R @ v + o for k, v in local.items()}
+
+
+def cylinder(radius: float, height: float, c=(0.6, -0.1)):
+    """The seen points of a standing cylinder (its top disc and the half toward the camera)
+    and an enveloping grasp from its right (-y) side."""
+    o = np.array([c[0], c[1], 0.0])
+    n = 3000
+    a = RNG.uniform(np.pi / 2, 3 * np.pi / 2, n)  # the half facing -x
+    side = np.stack([radius * np.cos(a), radius * np.sin(a), RNG.uniform(0, height, n)], 1)
+    r = radius * np.sqrt(RNG.uniform(0, 1, n))
+    b = RNG.uniform(0, 2 * np.pi, n)
+    disc = np.stack([r * np.cos(b), r * np.sin(b), np.full(n, height)], 1)
+    P = np.concatenate([side, disc]) + o
+    w = np.radians(105)
+    z = 0.55 * height
+    right, toward = np.array([0.0, -1.0, 0.0]), np.array([-1.0, 0.0, 0.0])
+    points = {
+        "thumb_tip": o + radius * (np.cos(w) * right + np.sin(w) * toward) + [0, 0, z],
+        "index_tip": o + radius * (np.cos(w) * right - np.sin(w) * toward) + [0, 0, z],
+        "hand_frame": o + (radius + 0.05) * right + [0, 0, z],
+    }
+    return extent(P), points
+
+
+def extent(P: np.ndarray) -> _Extent:
+    return _Extent(P, P[:, 2].copy(), UP, PLANE)
+
+
+BOXES = [
+    box(0.07, 0.05, 0.12, 0.0),
+    box(0.10, 0.06, 0.15, 0.3),
+    box(0.13, 0.07, 0.10, -0.2),
+    box(0.09, 0.05, 0.18, 0.1),
+    box(0.12, 0.06, 0.14, -0.35),
+]
+
+
+def _demos(cases, noise: float = 0.003):
+    """Demonstrations as solved by IK: each point within a few mm of its rule target."""
+    rng = np.random.default_rng(5)
+    return [
+        ({k: p + rng.uniform(-noise, noise, 3) for k, p in points.items()}, ext)
+        for ext, points in cases
+    ]
+
+
+def test_box_anchors_are_the_rule():
+    a = learn_anchors(_demos(BOXES))
+    assert a.snap  # box grasps lie along the footprint's sides
+    anchor, offset = a.rules["thumb_tip"]["side"]
+    assert anchor == "far" and offset == pytest.approx(-0.03, abs=0.004)
+    assert a.rules["thumb_tip"]["grasp"][0] == "near"
+    assert a.rules["index_tip"]["grasp"][0] == "far"
+    assert a.rules["thumb_tip"]["up"] == ("fraction", pytest.approx(0.6, abs=0.02))
+    assert max(a.spread["thumb_tip"].values()) < 0.005
+
+
+def test_a_wider_box_is_grasped_by_its_edge():
+    """Voted points a few cm off along the face (what a feature at mid-face gives on a box
+    wider than the training ones) and turned by 4 deg land on the rule's points."""
+    a = learn_anchors(_demos(BOXES))
+    ext, truth = box(0.16, 0.08, 0.13, 0.5)
+    R = _rot(np.radians(4))
+    centre = (truth["thumb_tip"] + truth["index_tip"]) / 2
+    off = np.array([0.01, 0.025, -0.012])
+    voted = {k: R @ (p - centre) + centre + off for k, p in truth.items()}
+    out = anchor_grasp(voted, ext, a)
+    assert out.moved
+    for k in ("thumb_tip", "index_tip"):
+        before = np.linalg.norm(voted[k] - truth[k])
+        after = np.linalg.norm(out.points_C[k] - truth[k])
+        assert before > 0.025 and after < 0.006, (k, before, after)
+    assert np.linalg.norm(out.points_C["hand_frame"] - truth["hand_frame"]) < 0.01
+    assert np.allclose(out.shift_C["thumb_tip"], out.points_C["thumb_tip"] - voted["thumb_tip"])
+
+
+def test_far_anchor_is_left_alone_and_near_one_taken_whole():
+    """An anchor more than twice ``max_shift`` away is taken for another object's (the vote
+    stands); within ``max_shift`` the point goes all the way."""
+    a = learn_anchors(_demos(BOXES))
+    ext, truth = box(0.10, 0.06, 0.12, 0.0)
+    cfg = a.config
+    side = np.array([0.0, 1.0, 0.0])
+    far = {k: p + 2.5 * cfg.max_shift * side for k, p in truth.items()}
+    out = anchor_grasp(far, ext, a)
+    for k in ("thumb_tip", "index_tip"):  # along the side: not moved
+        assert out.points_C[k][1] == pytest.approx(far[k][1], abs=1e-9)
+    near = {k: p + 0.8 * cfg.max_shift * side for k, p in truth.items()}
+    out = anchor_grasp(near, ext, a)
+    for k in ("thumb_tip", "index_tip"):
+        assert out.points_C[k][1] == pytest.approx(truth[k][1], abs=0.004)
+
+
+def test_cylinders_do_not_snap_and_keep_their_centre():
+    cases = [cylinder(r, h) for r, h in ((0.03, 0.10), (0.04, 0.14), (0.035, 0.12), (0.045, 0.09))]
+    a = learn_anchors(_demos(cases))
+    assert not a.snap
+    ext, truth = cylinder(0.038, 0.11)
+    voted = {k: p + np.array([-0.015, 0.012, 0.01]) for k, p in truth.items()}
+    out = anchor_grasp(voted, ext, a)
+    for k in ("thumb_tip", "index_tip"):
+        assert np.linalg.norm(out.points_C[k] - truth[k]) < 0.006
+
+
+def test_no_extent_or_no_line_leaves_the_vote_with_a_reason():
+    a = learn_anchors(_demos(BOXES))
+    ext, truth = BOXES[0]
+    out = anchor_grasp(truth, None, a)
+    assert not out.moved and "object points" in out.reason
+    same = dict(truth, index_tip=truth["thumb_tip"].copy())
+    out = anchor_grasp(same, ext, a)
+    assert not out.moved and "thumb-index line" in out.reason
+    assert learn_anchors([(truth, None), (truth, None)]) is None
+
+
+def test_anchors_survive_the_model_file(tmp_path):
+    """Saved and loaded with a model; a damaged anchors field is refused by name."""
+    import json
+    import zipfile
+
+    from drake_hiergrasp.errors import ModelFileError
+    from drake_hiergrasp.features.model import EffectorModel, FeatureConfig, GraspModel
+    from drake_hiergrasp.features.model_io import load_model, save_model
+
+    eff = {
+        e: EffectorModel([(1, 2, 3)], np.zeros((1, 2, 3)), np.zeros(1))
+        for e in ("hand_frame", "thumb_tip", "index_tip")
+    }
+    a = learn_anchors(_demos(BOXES))
+    m = GraspModel(
+        "hier-feat",
+        "cuboid",
+        "squeezenet1_1",
+        ("fire7", "fire8", "fire9"),
+        FeatureConfig(),
+        [1],
+        {"1": [2], "1/2": [3]},
+        eff,
+        anchors=a,
+    )
+    path = save_model(m, tmp_path / "m.npz")
+    back = load_model(path).anchors
+    assert isinstance(back, Anchors) and back.snap == a.snap
+    assert back.rules == {k: {n: tuple(r) for n, r in v.items()} for k, v in a.rules.items()}
+    assert back.config == AnchorConfig()
+
+    with zipfile.ZipFile(path) as z:
+        members = {n: z.read(n) for n in z.namelist()}
+    meta_npy = members["meta.npy"]
+    text = np.load(__import__("io").BytesIO(meta_npy)).item()
+    meta = json.loads(text)
+    meta["anchors"]["rules"]["thumb_tip"]["side"] = ["corner", 0.01]
+    import io
+
+    buf = io.BytesIO()
+    np.save(buf, np.array(json.dumps(meta)))
+    members["meta.npy"] = buf.getvalue()
+    bad = tmp_path / "bad.npz"
+    with zipfile.ZipFile(bad, "w", zipfile.ZIP_DEFLATED) as z:
+        for n, b in members.items():
+            z.writestr(n, b)
+    with pytest.raises(ModelFileError, match=r"anchors\.rules\.thumb_tip\.side"):
+        load_model(bad)
