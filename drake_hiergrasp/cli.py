@@ -686,6 +686,12 @@ def _read_mask(path: Path, label: int | None) -> np.ndarray:
     help="Slide the grasp along its thumb-index line onto the object's observed surface "
     "(default); --no-contact: the grasp as the features voted it.",
 )
+@click.option(
+    "--anchor/--no-anchor",
+    default=True,
+    help="Move the voted points onto the object's observed extent as the model learned "
+    "(features.anchoring; default, for models that learned it); --no-anchor: the vote.",
+)
 @out_option("predict")
 @force_option
 @click.pass_context
@@ -707,6 +713,7 @@ def predict(
     mask_label,
     min_plane_fraction,
     contact,
+    anchor,
     out,
     force,
 ):
@@ -740,6 +747,8 @@ def predict(
         raise click.UsageError("give at most one of --at, --roi and --mask")
     torch.set_num_threads(2)
     models = [load_model(p) for p in model_paths]
+    if not anchor:
+        models = [dataclasses.replace(m, anchors=None) for m in models]
     if min_plane_fraction is not None:
         for m in models:
             seg = dataclasses.replace(
@@ -771,6 +780,7 @@ def predict(
         "grasp_found": result.prediction is not None,
         "reason": result.reason,
         "contact_shift_m": result.shift if contact else None,
+        "anchor_shift_m": None,
     }
     scores = ", ".join(f"{t} {v:.2f}" for t, v in c.scores[c.object_index].items())
     chose = f"object {c.object_index} of {len(c.boxes)} at box {list(c.boxes[c.object_index])}"
@@ -780,6 +790,8 @@ def predict(
         click.echo(f"chose {chose}; {result.reason}; wrote {out}/grasp.json")
         ctx.exit(1)
     prediction = result.prediction
+    if prediction.anchor_shift_C is not None:
+        data["anchor_shift_m"] = {k: v.tolist() for k, v in prediction.anchor_shift_C.items()}
     data |= _points_json(prediction, frame.X_WC)
     (out / "grasp.json").write_text(json.dumps(data, indent=1) + "\n")
     save_prediction(

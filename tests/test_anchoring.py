@@ -212,3 +212,21 @@ def test_anchors_survive_the_model_file(tmp_path):
             z.writestr(n, b)
     with pytest.raises(ModelFileError, match=r"anchors\.rules\.thumb_tip\.side"):
         load_model(bad)
+
+
+def test_the_demonstrations_direction_picks_the_side():
+    """Box grasps close across the face toward the camera: a voted line turned 60 deg onto
+    the other side of the footprint is put back on the demonstrated side."""
+    a = learn_anchors(_demos(BOXES))
+    assert a.snap and a.direction is not None
+    ext, truth = box(0.09, 0.06, 0.12, 0.4)
+    centre = (truth["thumb_tip"] + truth["index_tip"]) / 2
+    voted = {k: _rot(np.radians(60)) @ (p - centre) + centre for k, p in truth.items()}
+    out = anchor_grasp(voted, ext, a)
+    for k in ("thumb_tip", "index_tip"):
+        assert np.linalg.norm(out.points_C[k] - truth[k]) < 0.006
+    # Without the learned direction the nearest side to the voted line is the wrong one.
+    import dataclasses
+
+    wrong = anchor_grasp(voted, ext, dataclasses.replace(a, direction=None))
+    assert np.linalg.norm(wrong.points_C["thumb_tip"] - truth["thumb_tip"]) > 0.02

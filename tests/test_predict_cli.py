@@ -195,3 +195,38 @@ def test_predict_errors_are_one_clear_line(real, small_models, tmp_path, capsys)
         capsys,
     )
     assert rc == 2 and "differ in size" in text
+
+
+def test_predict_reports_the_anchoring_and_can_skip_it(real, small_models, tmp_path, capsys):
+    """grasp.json says how far anchoring moved each point (``features.anchoring``);
+    --no-anchor gives the vote itself and says so."""
+    frame = [
+        "--color",
+        str(real / "primesense_single" / "color_4.png"),
+        "--depth",
+        str(real / "primesense_single" / "depth_4.npy"),
+        "--intrinsics",
+        str(real / "primesense.intr"),
+        "--pose",
+        str(real / "primesense.tf"),
+        "--no-contact",
+    ]
+    model = ["--model", str(small_models["cylinder"]), "--model", str(small_models["cuboid"])]
+    rc1, text1 = _run(["predict", *model, *frame, "--out", str(tmp_path / "a")], capsys)
+    rc0, text0 = _run(
+        ["predict", *model, *frame, "--no-anchor", "--out", str(tmp_path / "v")], capsys
+    )
+    a = json.loads((tmp_path / "a" / "grasp.json").read_text())
+    v = json.loads((tmp_path / "v" / "grasp.json").read_text())
+    assert v["anchor_shift_m"] is None
+    if rc1 != 0 or rc0 != 0:
+        assert a["reason"] or v["reason"]
+        return
+    assert a["object_type"] == v["object_type"]
+    shift = a["anchor_shift_m"]
+    assert set(shift) == {"hand_frame", "thumb_tip", "index_tip"}
+    for e, d in shift.items():
+        # The anchored point is the voted one plus the reported shift.
+        moved = np.array(v["points_C"][e]) + np.array(d)
+        assert np.allclose(moved, a["points_C"][e], atol=1e-9), e
+        assert np.linalg.norm(d) < 0.25

@@ -33,10 +33,13 @@ PAPER = {
 }
 VALIDATION_SEED = 4242
 VALIDATION_POSES = Path("data/novel_validation_poses.h5")
-DEVELOPMENT_SEEDS = (2017, VALIDATION_SEED)
-"""Pose seeds that were looked at while choosing the controller's defaults and the
-experiments' settings: the dataset's own novel poses (seed 2017) and the validation check's
-(seed 4242). Results on them are development results."""
+DEVELOPMENT_SEED = 3131
+DEVELOPMENT_POSES = Path(f"data/novel_dev_poses_{DEVELOPMENT_SEED}.h5")
+DEVELOPMENT_SEEDS = (2017, VALIDATION_SEED, DEVELOPMENT_SEED)
+"""Pose seeds that may be looked at while choosing the controller's defaults and the
+experiments' settings: the dataset's own novel poses (seed 2017), the validation check's
+(seed 4242) and the development check's (seed 3131, added when the first two had
+saturated). Results on them are development results."""
 TEST_SEEDS = (7001, 7002, 7003)
 """Pose seeds for reporting Table III (``--test``): fixed before any of them was run, never
 used to choose anything. A change is measured on them once."""
@@ -347,6 +350,13 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
         "grasp_trials_validation.*",
     )
     p.add_argument(
+        "--development",
+        action="store_true",
+        help="a development check on more poses: 5 random poses per novel object (seed "
+        f"{DEVELOPMENT_SEED}, generated into {DEVELOPMENT_POSES} if missing); writes "
+        "grasp_trials_development.*",
+    )
+    p.add_argument(
         "--test",
         action="store_true",
         help="report Table III on the test poses: 5 random poses per novel object for each "
@@ -362,8 +372,8 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
         f"seed: {', '.join(map(str, DEVELOPMENT_SEEDS))})",
     )
     args = p.parse_args(argv)
-    if sum((args.oracle, args.validation, args.test)) > 1:
-        p.error("--oracle, --validation and --test are different runs: give one")
+    if sum((args.oracle, args.validation, args.development, args.test)) > 1:
+        p.error("--oracle, --validation, --development and --test are different runs: give one")
     if args.seeds and not args.test:
         p.error("--seeds goes with --test")
     seeds = tuple(args.seeds or TEST_SEEDS) if args.test else ()
@@ -383,6 +393,8 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
         if args.oracle
         else "validation"
         if args.validation
+        else "development"
+        if args.development
         else "test"
         if args.test
         else ""
@@ -402,6 +414,9 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
     if args.validation:
         poses = str(validation_poses(VALIDATION_POSES))
         args.trials_per_object = 3
+    if args.development:
+        poses = str(novel_poses(DEVELOPMENT_SEED, 5, DEVELOPMENT_POSES))
+        args.trials_per_object = 5
     if args.test:
         args.trials_per_object = 5
         jobs, poses = [], [str(test_poses(seed)) for seed in seeds]
@@ -488,6 +503,9 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
             else "# Development check: the grasp trials at 3 other random poses per object "
             f"(seed {VALIDATION_SEED}, a development seed: settings were chosen on it too)"
             if args.validation
+            else "# Development check: the grasp trials at 5 other random poses per object "
+            f"(seed {DEVELOPMENT_SEED}, a development seed)"
+            if args.development
             else "# Table III on the test poses: simulated grasp trials on novel objects"
             if args.test
             else "# Table III on the development poses (the dataset's own novel poses, "

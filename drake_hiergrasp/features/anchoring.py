@@ -33,8 +33,12 @@ from drake_hiergrasp.features.plausibility import height_above, object_points
 from drake_hiergrasp.perception.masked_cnn import Perception
 
 AXES = ("grasp", "side", "up")
-HORIZONTAL_ANCHORS = ("near", "centre", "far")
-UP_ANCHORS = ("table", "top", "fraction")
+HORIZONTAL_ANCHORS = ("near", "centre", "far", "tips")
+UP_ANCHORS = ("table", "top", "fraction", "tips")
+"""Anchors along each axis; 'tips' (the hand frame's only) is the anchored tips' midpoint."""
+PRIOR_AGREEMENT = 0.9
+"""``Anchors.direction`` is kept when it picks this share of the demonstrations' own
+footprint sides."""
 TIPS = "tips"
 """The tips' midpoint: with ``AnchorConfig.tips_together`` the tips move as a pair along
 the horizontal axes, by its rule."""
@@ -72,6 +76,12 @@ class Anchors:
     config: AnchorConfig = field(default_factory=AnchorConfig)
     spread: dict[str, dict[str, float]] = field(default_factory=dict)
     """Per end effector and axis: the kept anchor's residual on the demonstrations (m, rms)."""
+    direction: tuple[float, float, float, float] | None = None
+    """With ``snap``: the demonstrations' mean grasp and side directions in the object's
+    view frame (``view_frame``: x from the camera toward the object along the table, y to
+    its left; grasp x, y, side x, y), where those picked the footprint side of every demonstration's grasp line; the
+    footprint side a prediction snaps to is then the one nearest them, not the voted line's.
+    None: the voted line picks."""
 
     def to_json(self) -> dict:
         return {
@@ -79,6 +89,7 @@ class Anchors:
                 e: {a: [n, float(o)] for a, (n, o) in r.items()} for e, r in self.rules.items()
             },
             "snap": bool(self.snap),
+            "direction": None if self.direction is None else [float(x) for x in self.direction],
             "config": asdict(self.config),
             "spread": self.spread,
         }
@@ -177,6 +188,26 @@ def footprint_sides(ext: _Extent) -> tuple[np.ndarray, np.ndarray]:
     return u, np.cross(up, u)
 
 
+def view_frame(ext: _Extent) -> tuple[np.ndarray, np.ndarray]:
+    """Horizontal axes (x, y) of the object's view: x from the camera toward the object
+    along the table, y = up × x."""
+    c = ext.points.mean(axis=0)  # the camera is at the origin of C
+    x = _unit(c - (c @ ext.up) * ext.up)
+    if x is None:  # seen from straight above: the image's up direction
+        x = _unit(np.array([0.0, -1.0, 0.0]) + ext.up[1] * ext.up)
+    return x, np.cross(ext.up, x)
+
+
+def _in_view(d: np.ndarray, ext: _Extent) -> np.ndarray:
+    x, y = view_frame(ext)
+    return np.array([d @ x, d @ y])
+
+
+def _from_view(d2: np.ndarray, ext: _Extent) -> np.ndarray:
+    x, y = view_frame(ext)
+    return d2[0] * x + d2[1] * y
+
+
 def _snapped(t: np.ndarray, e: np.ndarray, ext: _Extent) -> tuple[np.ndarray, np.ndarray]:
     u, v = footprint_sides(ext)
     t2 = max((u, -u, v, -v), key=lambda x: float(x @ t))
@@ -201,8 +232,12 @@ def _coordinate(p: np.ndarray, name: str, axes: dict[str, np.ndarray], ext: _Ext
     return float(p @ axes[name])
 
 
-def _target(rule: tuple[str, float], name: str, values: dict[str, np.ndarray]) -> float:
+def _target(
+    rule: tuple[str, float], name: str, values: dict[str, np.ndarray], tips: float
+) -> float:
     anchor, offset = rule
+    if anchor == "tips":
+        return tips + offset
     v = values[name]
     if name == "up":
         return offset * v[1] if anchor == "fraction" else v[UP_ANCHORS.index(anchor)] + offset
@@ -228,7 +263,35 @@ def learn_anchors(
     fits = {snap: _fit(usable, snap, config) for snap in (False, True)}
     snap = min(fits, key=lambda s: sum(v for r in fits[s][1].values() for v in r.values()))
     rules, spread = fits[snap]
-    return Anchors(rules, snap, config, spread)
+    return Anchors(rules, snap, config, spread, _direction(usable) if snap else None)
+
+
+def _direction(usable: list) -> tuple[float, float, float, float] | None:
+    """The grasp and side directions, in each object's view frame, that pick the most
+    demonstrations' own footprint sides (``Anchors.direction``); None when even the best
+    picks fewer than ``PRIOR_AGREEMENT`` of them."""
+    axes = [(grasp_axes(p, x.up), x) for p, x in usable]
+    side = _unit(np.mean([_in_view(e, x) for (_, e), x in axes], axis=0))
+    mean = _unit(np.mean([_in_view(t, x) for (t, _), x in axes], axis=0))
+    if side is None or mean is None:
+        return None
+    own = [_snapped(t, e, x) for (t, e), x in axes]
+    best = (-1, 0.0, None)
+    for a in np.radians(np.arange(-90.0, 90.1, 5.0)):
+        g = np.array([np.cos(a), np.sin(a)])
+        agree = sum(
+            bool(o[0] @ p[0] > 0.99 and o[1] @ p[1] > 0.99)
+            for o, p in zip(
+                own, (_snapped(_from_view(g, x), _from_view(side, x), x) for _, x in axes)
+            )
+        )
+        closeness = float(g @ mean)  # ties: the direction nearest the mean
+        if (agree, closeness) > best[:2]:
+            best = (agree, closeness, g)
+    agree, _, g = best
+    if agree < PRIOR_AGREEMENT * len(axes):
+        return None
+    return (float(g[0]), float(g[1]), float(side[0]), float(side[1]))
 
 
 def _fit(usable: list, snap: bool, config: AnchorConfig):
@@ -256,7 +319,13 @@ def _fit(usable: list, snap: bool, config: AnchorConfig):
             v = np.array([r[(k, n)][1] for r in rows])
             candidates = []
             for j, anchor in enumerate(UP_ANCHORS if n == "up" else HORIZONTAL_ANCHORS):
-                if anchor == "fraction":
+                if anchor == "tips":
+                    if k != "hand_frame":
+                        continue
+                    mid = np.array([r[(TIPS, n)][0] for r in rows])
+                    off = float(np.median(x - mid))
+                    res = x - mid - off
+                elif anchor == "fraction":
                     top = v[:, 1]
                     off = float(np.median(x / np.maximum(top, 1e-3)))
                     res = x - off * top
@@ -284,7 +353,11 @@ def anchor_grasp(points: dict[str, np.ndarray], ext: _Extent | None, anchors: An
     t, e = axes0
     new = {k: np.asarray(p, float).copy() for k, p in points.items()}
     if anchors.snap:
-        t, e = _snapped(t, e, ext)
+        if anchors.direction is not None:
+            d = np.asarray(anchors.direction)
+            t, e = _snapped(_from_view(d[:2], ext), _from_view(d[2:], ext), ext)
+        else:
+            t, e = _snapped(t, e, ext)
         # Turn the tips about their midpoint onto the side (width and slope kept).
         mid = (new["thumb_tip"] + new["index_tip"]) / 2
         w = new["index_tip"] - new["thumb_tip"]
@@ -296,7 +369,8 @@ def anchor_grasp(points: dict[str, np.ndarray], ext: _Extent | None, anchors: An
     values = _anchor_values(ext, axes, cfg.quantile)
 
     def move(p: np.ndarray, rules: dict, n: str, limit: float) -> np.ndarray:
-        d = _target(rules[n], n, values) - _coordinate(p, n, axes, ext)
+        tips = _coordinate((new["thumb_tip"] + new["index_tip"]) / 2, n, axes, ext)
+        d = _target(rules[n], n, values, tips) - _coordinate(p, n, axes, ext)
         # An anchor farther than the limit is less and less likely this object's
         # (clutter): the move fades to nothing at twice the limit.
         return float(np.clip(2 - abs(d) / limit, 0, 1)) * d * axes[n]
@@ -306,8 +380,8 @@ def anchor_grasp(points: dict[str, np.ndarray], ext: _Extent | None, anchors: An
         mid = (new["thumb_tip"] + new["index_tip"]) / 2
         d = sum(move(mid, anchors.rules[TIPS], n, cfg.max_shift) for n in ("grasp", "side"))
         new["thumb_tip"], new["index_tip"] = new["thumb_tip"] + d, new["index_tip"] + d
-    for k, p in new.items():
-        rules = anchors.rules.get(k)
+    for k in sorted(new, key=lambda k: k == "hand_frame"):  # the hand after the tips
+        p, rules = new[k], anchors.rules.get(k)
         if rules is None:
             continue
         limit = cfg.hand_max_shift if k == "hand_frame" else cfg.max_shift

@@ -475,7 +475,13 @@ def _anchors(c: _Checker, d) -> Anchors | None:
                 c.fail(f"{f}[1]", f"is {rule[1]!r}, beyond {limit}")
             rules[e][axis] = (name, float(rule[1]))
     spread = d.get("spread", {})
-    return Anchors(rules, snap, config, spread if isinstance(spread, dict) else {})
+    direction = d.get("direction")
+    if direction is not None:
+        direction = c.list_(direction, "anchors.direction")
+        if len(direction) != 4 or not all(is_finite_number(x) and abs(x) <= 1 for x in direction):
+            c.fail("anchors.direction", f"must be 4 numbers in [-1, 1], got {direction!r}")
+        direction = tuple(float(x) for x in direction)
+    return Anchors(rules, snap, config, spread if isinstance(spread, dict) else {}, direction)
 
 
 def _reference(values, n: int, path: Path) -> list[float] | None:
