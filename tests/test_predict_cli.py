@@ -138,8 +138,9 @@ def test_predict_errors_are_one_clear_line(real, small_models, tmp_path, capsys)
         ),
         (["--depth", str(real / "primesense_single" / "depth_0.npy"), "--fx", "525"], "all four"),
     ]
-    # A frame where the renders-trained small model finds no grasp it can stand by (too
-    # few features fire, or the tips land under the mat): said so, not guessed.
+    # A frame where the renders-trained small model's vote is no grasp it can stand by (too
+    # few features fire, or the tips land under the mat): said so, not guessed. (The
+    # anchoring moves this vote onto the box, so the vote alone is asked for.)
     cases.append(
         (
             [
@@ -147,6 +148,7 @@ def test_predict_errors_are_one_clear_line(real, small_models, tmp_path, capsys)
                 str(real / "primesense_single" / "depth_0.npy"),
                 "--intrinsics",
                 str(real / "primesense.intr"),
+                "--no-anchor",
             ],
             NO_GRASP,
         )
