@@ -1,6 +1,8 @@
 """features.anchoring: grasp points moved onto the object's observed extent, on constructed
 boxes and cylinders (the table is z = 0, the camera far along -x, up +z)."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -166,6 +168,7 @@ def test_no_extent_or_no_line_leaves_the_vote_with_a_reason():
 
 def test_anchors_survive_the_model_file(tmp_path):
     """Saved and loaded with a model; a damaged anchors field is refused by name."""
+    import io
     import json
     import zipfile
 
@@ -198,11 +201,9 @@ def test_anchors_survive_the_model_file(tmp_path):
     with zipfile.ZipFile(path) as z:
         members = {n: z.read(n) for n in z.namelist()}
     meta_npy = members["meta.npy"]
-    text = np.load(__import__("io").BytesIO(meta_npy)).item()
+    text = np.load(io.BytesIO(meta_npy)).item()
     meta = json.loads(text)
     meta["anchors"]["rules"]["thumb_tip"]["side"] = ["corner", 0.01]
-    import io
-
     buf = io.BytesIO()
     np.save(buf, np.array(json.dumps(meta)))
     members["meta.npy"] = buf.getvalue()
@@ -226,7 +227,5 @@ def test_the_demonstrations_direction_picks_the_side():
     for k in ("thumb_tip", "index_tip"):
         assert np.linalg.norm(out.points_C[k] - truth[k]) < 0.006
     # Without the learned direction the nearest side to the voted line is the wrong one.
-    import dataclasses
-
     wrong = anchor_grasp(voted, ext, dataclasses.replace(a, direction=None))
     assert np.linalg.norm(wrong.points_C["thumb_tip"] - truth["thumb_tip"]) > 0.02

@@ -23,6 +23,20 @@ def real():
     return REAL
 
 
+def _primesense(real, k: int = 4) -> list[str]:
+    """The options of primesense_single frame ``k`` with its intrinsics and camera pose."""
+    return [
+        "--color",
+        str(real / "primesense_single" / f"color_{k}.png"),
+        "--depth",
+        str(real / "primesense_single" / f"depth_{k}.npy"),
+        "--intrinsics",
+        str(real / "primesense.intr"),
+        "--pose",
+        str(real / "primesense.tf"),
+    ]
+
+
 def _run(args, capsys):
     rc = main(args)
     cap = capsys.readouterr()
@@ -36,14 +50,7 @@ def test_predict_on_a_primesense_frame(real, small_models, tmp_path, capsys):
             "predict",
             "--model",
             str(small_models["cuboid"]),
-            "--color",
-            str(real / "primesense_single" / "color_4.png"),
-            "--depth",
-            str(real / "primesense_single" / "depth_4.npy"),
-            "--intrinsics",
-            str(real / "primesense.intr"),
-            "--pose",
-            str(real / "primesense.tf"),
+            *_primesense(real),
             "--out",
             str(out),
         ],
@@ -202,17 +209,7 @@ def test_predict_errors_are_one_clear_line(real, small_models, tmp_path, capsys)
 def test_predict_reports_the_anchoring_and_can_skip_it(real, small_models, tmp_path, capsys):
     """grasp.json says how far anchoring moved each point (``features.anchoring``);
     --no-anchor gives the vote itself and says so."""
-    frame = [
-        "--color",
-        str(real / "primesense_single" / "color_4.png"),
-        "--depth",
-        str(real / "primesense_single" / "depth_4.npy"),
-        "--intrinsics",
-        str(real / "primesense.intr"),
-        "--pose",
-        str(real / "primesense.tf"),
-        "--no-contact",
-    ]
+    frame = [*_primesense(real), "--no-contact"]
     model = ["--model", str(small_models["cylinder"]), "--model", str(small_models["cuboid"])]
     rc1, text1 = _run(["predict", *model, *frame, "--out", str(tmp_path / "a")], capsys)
     rc0, text0 = _run(
