@@ -28,6 +28,7 @@ from pydrake.systems.sensors import CameraInfo, ImageDepth32F, ImageRgba8U
 
 from drake_hiergrasp.control.grasp_controller import GraspTargets
 from drake_hiergrasp.errors import FrameError, LearningError
+from drake_hiergrasp.features.anchoring import anchor_perceived
 from drake_hiergrasp.features.model import GraspModel, Vote, grasp_frame
 from drake_hiergrasp.features.prediction import grasp_points, locate_votes
 from drake_hiergrasp.features.tracing import Tracer
@@ -54,6 +55,8 @@ class LocatedFeatures:
     up_C: np.ndarray = field(default_factory=lambda: np.array([0.0, -1.0, 0.0]))
     """The table's normal in C (from the perceiver's plane fit)."""
     error: str = ""
+    perception: Perception | None = None
+    """The perceived frame the features were located in (for ``features.anchoring``)."""
 
     def positions_W(self) -> dict[str, np.ndarray]:
         """(F, 3) world positions of the fired features, per end effector."""
@@ -194,7 +197,7 @@ class HierarchicalFeatureLocator(LeafSystem):
         tracer = Tracer(self.backbone, p, locate_at=cfg.locate_at, rule=cfg.locate_rule())
         votes = locate_votes(self.model, self.backbone, tracer)
         tracer.release()
-        output.set_value(LocatedFeatures(votes, p.frame.X_WC, p.segmentation.up_C))
+        output.set_value(LocatedFeatures(votes, p.frame.X_WC, p.segmentation.up_C, "", p))
 
 
 class GraspPointGenerator(LeafSystem):
@@ -230,6 +233,9 @@ class GraspPointGenerator(LeafSystem):
         except LearningError as e:
             output.set_value(GraspTargets.none(f"no features: {e}", "hier-feat"))
             return
+        if self.model.anchors is not None and feats.perception is not None:
+            # As ``predict`` does: the vote moved onto the object's observed extent.
+            points = anchor_perceived(points, feats.perception, self.model.anchors).points_C
         X = feats.X_WC
         output.set_value(
             targets_with_posture(

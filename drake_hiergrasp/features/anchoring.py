@@ -25,6 +25,7 @@ Everything is in the camera frame C (m).
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field
+from functools import cached_property
 
 import cv2
 import numpy as np
@@ -40,8 +41,7 @@ PRIOR_AGREEMENT = 0.9
 """``Anchors.direction`` is kept when it picks this share of the demonstrations' own
 footprint sides."""
 TIPS = "tips"
-"""The tips' midpoint: with ``AnchorConfig.tips_together`` the tips move as a pair along
-the horizontal axes, by its rule."""
+"""The tips' midpoint (the hand frame's 'tips' anchor), a pseudo-point in learning."""
 
 
 @dataclass(frozen=True)
@@ -61,10 +61,6 @@ class AnchorConfig:
     the move fades, to none at twice this distance."""
     hand_max_shift: float = 0.10
     """The same for the hand frame (m)."""
-    tips_together: bool = False
-    """Whether the tips move as a pair along the horizontal axes (by their midpoint's
-    anchor: the voted grasp width is kept), or each by its own (the width is the object's
-    observed extent's)."""
 
 
 @dataclass
@@ -116,6 +112,16 @@ class _Extent:
     up: np.ndarray
     plane: np.ndarray
 
+    @cached_property
+    def sides(self) -> tuple[np.ndarray, np.ndarray]:
+        """``footprint_sides`` (computed once: learning snaps each demonstration often)."""
+        return footprint_sides(self)
+
+    @cached_property
+    def view(self) -> tuple[np.ndarray, np.ndarray]:
+        """``view_frame`` (computed once)."""
+        return view_frame(self)
+
 
 def object_extent(
     depth: np.ndarray,
@@ -153,6 +159,15 @@ def perceived_extent(
     seg, f = perception.segmentation, perception.frame
     regions = seg.objects or [seg.raw_mask]
     return object_extent(f.depth, f.K, regions, seg.plane_C, near_C, config or AnchorConfig())
+
+
+def anchor_perceived(
+    points: dict[str, np.ndarray], perception: Perception, anchors: Anchors
+) -> Anchored:
+    """``anchor_grasp`` on the perceived object nearest the voted tips' midpoint, its
+    extent measured as ``anchors`` were learned (``Anchors.config``)."""
+    mid = (points["thumb_tip"] + points["index_tip"]) / 2
+    return anchor_grasp(points, perceived_extent(perception, mid, anchors.config), anchors)
 
 
 def _unit(v: np.ndarray) -> np.ndarray | None:
@@ -199,17 +214,17 @@ def view_frame(ext: _Extent) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _in_view(d: np.ndarray, ext: _Extent) -> np.ndarray:
-    x, y = view_frame(ext)
+    x, y = ext.view
     return np.array([d @ x, d @ y])
 
 
 def _from_view(d2: np.ndarray, ext: _Extent) -> np.ndarray:
-    x, y = view_frame(ext)
+    x, y = ext.view
     return d2[0] * x + d2[1] * y
 
 
 def _snapped(t: np.ndarray, e: np.ndarray, ext: _Extent) -> tuple[np.ndarray, np.ndarray]:
-    u, v = footprint_sides(ext)
+    u, v = ext.sides
     t2 = max((u, -u, v, -v), key=lambda x: float(x @ t))
     e2 = np.cross(ext.up, t2)
     return t2, e2 * np.sign(e2 @ e)
@@ -312,7 +327,7 @@ def _fit(usable: list, snap: bool, config: AnchorConfig):
             }
         )
     rules, spread = {}, {}
-    for k in usable[0][0]:
+    for k in (k for k in usable[0][0] if k != TIPS):
         rules[k], spread[k] = {}, {}
         for n in AXES:
             x = np.array([r[(k, n)][0] for r in rows])
@@ -375,17 +390,11 @@ def anchor_grasp(points: dict[str, np.ndarray], ext: _Extent | None, anchors: An
         # (clutter): the move fades to nothing at twice the limit.
         return float(np.clip(2 - abs(d) / limit, 0, 1)) * d * axes[n]
 
-    together = cfg.tips_together and TIPS in anchors.rules
-    if together:
-        mid = (new["thumb_tip"] + new["index_tip"]) / 2
-        d = sum(move(mid, anchors.rules[TIPS], n, cfg.max_shift) for n in ("grasp", "side"))
-        new["thumb_tip"], new["index_tip"] = new["thumb_tip"] + d, new["index_tip"] + d
     for k in sorted(new, key=lambda k: k == "hand_frame"):  # the hand after the tips
         p, rules = new[k], anchors.rules.get(k)
         if rules is None:
             continue
         limit = cfg.hand_max_shift if k == "hand_frame" else cfg.max_shift
-        own = ("up",) if together and k != "hand_frame" else AXES
-        new[k] = p + sum(move(p, rules, n, limit) for n in own)
+        new[k] = p + sum(move(p, rules, n, limit) for n in AXES)
     shift = {k: new[k] - np.asarray(points[k], float) for k in points}
     return Anchored(new, shift, True)

@@ -34,7 +34,7 @@ import torch
 
 from drake_hiergrasp.errors import LearningError
 from drake_hiergrasp.features import parallel
-from drake_hiergrasp.features.anchoring import learn_anchors, perceived_extent
+from drake_hiergrasp.features.anchoring import AnchorConfig, learn_anchors, perceived_extent
 from drake_hiergrasp.features.model import (
     EFFECTORS,
     VOTING,
@@ -470,11 +470,12 @@ class FeatureLearner:
     @staticmethod
     def _anchors(records: list, tracers: list[Tracer]):
         """Where the demonstrated points lie on each demonstration's observed object."""
+        config = AnchorConfig()
         demos = []
         for r, t in zip(records, tracers):
             points = {"hand_frame": r.p_CH, "thumb_tip": r.p_CT, "index_tip": r.p_CI}
-            demos.append((points, perceived_extent(t.p, (r.p_CT + r.p_CI) / 2)))
-        return learn_anchors(demos)
+            demos.append((points, perceived_extent(t.p, (r.p_CT + r.p_CI) / 2, config)))
+        return learn_anchors(demos, config)
 
     def locate(
         self,

@@ -28,7 +28,6 @@ from drake_hiergrasp.errors import RIGID_TOL, ModelFileError, check_rigid, is_fi
 from drake_hiergrasp.features.anchoring import AXES as ANCHOR_AXES
 from drake_hiergrasp.features.anchoring import (
     HORIZONTAL_ANCHORS,
-    TIPS,
     UP_ANCHORS,
     AnchorConfig,
     Anchors,
@@ -454,11 +453,10 @@ def _anchors(c: _Checker, d) -> Anchors | None:
     if not isinstance(snap, bool):
         c.fail("anchors.snap", f"must be true or false, got {snap!r}")
     rules_in = c.get(d, "rules", "anchors.rules")
-    points = EFFECTORS + ((TIPS,) if isinstance(rules_in, dict) and TIPS in rules_in else ())
-    if not isinstance(rules_in, dict) or set(rules_in) != set(points):
-        c.fail("anchors.rules", f"must have one entry per end effector {EFFECTORS} (and {TIPS})")
+    if not isinstance(rules_in, dict) or set(rules_in) != set(EFFECTORS):
+        c.fail("anchors.rules", f"must have one entry per end effector {EFFECTORS}")
     rules = {}
-    for e in points:
+    for e in EFFECTORS:
         r = rules_in[e]
         if not isinstance(r, dict) or set(r) != set(ANCHOR_AXES):
             c.fail(f"anchors.rules.{e}", f"must have one rule per axis {ANCHOR_AXES}")

@@ -18,7 +18,7 @@ import numpy as np
 
 from drake_hiergrasp.errors import LearningError, NoGraspError
 from drake_hiergrasp.features import parallel
-from drake_hiergrasp.features.anchoring import anchor_grasp, perceived_extent
+from drake_hiergrasp.features.anchoring import anchor_perceived
 from drake_hiergrasp.features.model import (
     GraspModel,
     GraspPrediction,
@@ -160,8 +160,7 @@ def predict(
     points = grasp_points(model, votes)
     shift = None
     if model.anchors is not None:
-        mid = (points["thumb_tip"] + points["index_tip"]) / 2
-        anchored = anchor_grasp(points, perceived_extent(tracer.p, mid), model.anchors)
+        anchored = anchor_perceived(points, tracer.p, model.anchors)
         points, shift = anchored.points_C, anchored.shift_C
     seg = tracer.p.segmentation
     f = tracer.p.frame
