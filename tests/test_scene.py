@@ -173,3 +173,35 @@ def test_cuboid_upright_on_other_faces():
     s.objects[0].upright = "sideways"
     with pytest.raises(SceneError, match="upright"):
         build_scene(s)
+
+
+def test_generated_test_objects_are_the_seeds_and_in_the_hands_range():
+    from drake_hiergrasp.dataset.generate import DatasetConfig, plan_jobs
+    from drake_hiergrasp.scene import generated as g
+
+    # The committed set is exactly what its seed draws (nobody picked or edited objects).
+    specs = g.generated_objects(g.GENERATED_TEST_SEED)
+    assert g.GENERATED_TEST_SET.read_text() == g.object_set_text(specs, g.GENERATED_TEST_SEED)
+    loaded = load_object_set("generated_test")
+    assert len(loaded) == 20
+    kinds = [s.grasp_type for s in loaded.values()]
+    assert kinds.count("cylinder") == 10 and kinds.count("cuboid") == 10
+    # New objects: no name, size or texture seed shared with the training and novel sets.
+    others = load_object_set("training") | load_object_set("novel")
+    assert not set(loaded) & set(others)
+    assert not {s.texture.seed for s in loaded.values()} & {s.texture.seed for s in others.values()}
+    for s in loaded.values():
+        if s.shape == "cylinder":
+            assert g.CYLINDER_DIAMETER[0] <= s.size[0] <= g.CYLINDER_DIAMETER[1] + 1e-3
+            assert g.CYLINDER_HEIGHT[0] <= s.size[1] <= g.CYLINDER_HEIGHT[1] + 1e-3
+        else:
+            for v, r in zip(s.size, (g.BOX_THIN, g.BOX_WIDTH, g.BOX_HEIGHT)):
+                assert r[0] <= v <= r[1] + 1e-3
+    # Another seed draws other objects; the dataset generator takes the set for its novel split.
+    assert [s.size for s in g.generated_objects(1)] != [s.size for s in specs]
+    jobs = plan_jobs(
+        DatasetConfig(
+            records_per_object=0, clutter_per_type=0, novel_per_object=2, novel_set="generated_test"
+        )
+    )
+    assert len(jobs) == 40 and {j.target for j in jobs} == set(loaded)

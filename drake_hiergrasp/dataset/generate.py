@@ -88,7 +88,10 @@ class DatasetConfig:
     objects: list[str] = field(default_factory=list)
     """Training objects to use (empty: all of ``training``)."""
     novel_objects: list[str] = field(default_factory=list)
-    """Novel objects to use (empty: all of ``novel``)."""
+    """Novel objects to use (empty: all of ``novel_set``)."""
+    novel_set: str = "novel"
+    """The object set of the ``novel`` split (a name in ``models/objects/`` or a path):
+    ``generated_test`` for the generated test objects (``scene.generated``)."""
     distractors: list[int] = field(default_factory=lambda: [3, 6])
     """Number of distractors per clutter scene, inclusive range."""
     yaw_range_deg: list[float] = field(default_factory=lambda: [-35.0, 35.0])
@@ -219,7 +222,7 @@ def plan_jobs(config: DatasetConfig) -> list[_Job]:
     for n in names:
         if n not in training:
             raise SceneError(f"dataset objects: '{n}' is not a training object")
-    novel_names = config.novel_objects or list(load_object_set("novel"))
+    novel_names = config.novel_objects or list(load_object_set(config.novel_set))
     jobs = []
     for i, name in enumerate(names):
         for k in range(config.records_per_object):
@@ -241,7 +244,7 @@ class DatasetGenerator:
         self.config = config
         self.base = base or load_scenario("default")
         self.training = load_object_set("training")
-        self.novel = load_object_set("novel")
+        self.novel = load_object_set(config.novel_set)
         self.distractors = load_object_set("distractors")
         self.X_WC = camera_pose_in_world(self.base.r2)
         """The head camera's optical frame (the parent frame of drawn cameras)."""

@@ -43,11 +43,17 @@ saturated). Results on them are development results."""
 TEST_SEEDS = (7001, 7002, 7003)
 """Pose seeds for reporting Table III (``--test``): fixed before any of them was run, never
 used to choose anything. A change is measured on them once."""
+GENERATED_SET = "generated_test"
+"""``--generated``: the 20 generated test objects (``scene.generated``)."""
+GENERATED_SEED = 7101
+"""``--generated``: their pose seed (a test seed)."""
+GENERATED_PER_OBJECT = 3
 
 
-def novel_poses(seed: int, per_object: int, path: Path) -> Path:
-    """Novel-object scenes at ``per_object`` random resting poses per object, drawn with
-    ``seed``: the dataset generator's ``novel`` split alone (made once, kept at ``path``)."""
+def novel_poses(seed: int, per_object: int, path: Path, object_set: str = "novel") -> Path:
+    """Novel-object scenes at ``per_object`` random resting poses per object of
+    ``object_set``, drawn with ``seed``: the dataset generator's ``novel`` split alone (made
+    once, kept at ``path``)."""
     from drake_hiergrasp.dataset.generate import DatasetConfig, generate
 
     if not path.exists():
@@ -59,6 +65,7 @@ def novel_poses(seed: int, per_object: int, path: Path) -> Path:
                 records_per_object=0,
                 clutter_per_type=0,
                 novel_per_object=per_object,
+                novel_set=object_set,
             ),
             path,
         )
@@ -115,6 +122,7 @@ def trial_job(state: dict, job: dict) -> dict:
     model = state["models"][job["type"]]
     cfg = TrialConfig(
         object_name=job["object"],
+        object_set=job.get("object_set", "novel"),
         pose=PlacedObject(**job["pose"]),
         method=job["method"],
         html=job.get("html", ""),
@@ -194,7 +202,9 @@ def tip_errors(results: list[dict]) -> list[float | None]:
                 X_WC = r.frame.X_WC
                 truth = {"thumb_tip": X_WC.multiply(r.p_CT), "index_tip": X_WC.multiply(r.p_CI)}
                 got = results[k]["result"]["targets"]
-                if not all(np.all(np.isfinite(v)) for v in truth.values()):
+                if not all(np.all(np.isfinite(v)) for v in truth.values()) or not all(
+                    np.all(np.isfinite(np.asarray(got[t], float))) for t in truth
+                ):
                     continue
                 out[k] = max(float(np.linalg.norm(np.asarray(got[t]) - truth[t])) for t in truth)
     return out
@@ -275,14 +285,18 @@ def run_trials(
     return results
 
 
-def jobs_from_dataset(dataset: str, per_object: int, html_dir: Path, methods=None) -> list[dict]:
+def jobs_from_dataset(
+    dataset: str, per_object: int, html_dir: Path, methods=None, object_set: str = "novel"
+) -> list[dict]:
+    """The trials of the ``novel`` records of ``dataset`` (objects of ``object_set``): the
+    first ``per_object`` poses of each object, by each method."""
     import dataclasses
 
     from drake_hiergrasp.dataset.store import GraspDataset
     from drake_hiergrasp.scene.objects import load_object_set
     from drake_hiergrasp.trials import TRIAL_METHODS, placed_object
 
-    specs = load_object_set("novel")
+    specs = load_object_set(object_set)
     jobs = []
     seen = defaultdict(int)
     with GraspDataset.open(dataset) as ds:
@@ -303,6 +317,8 @@ def jobs_from_dataset(dataset: str, per_object: int, html_dir: Path, methods=Non
                     "method": method,
                     "pose": pose,
                 }
+                if object_set != "novel":
+                    job["object_set"] = object_set
                 if k == 0 and method == "hier-feat":
                     job["html"] = str(html_dir / f"{r.object_name}.html")
                 jobs.append(job)
@@ -364,6 +380,13 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
         "data/novel_test_poses_<seed>.h5 if missing); writes grasp_trials_test.*",
     )
     p.add_argument(
+        "--generated",
+        action="store_true",
+        help=f"a test on {GENERATED_PER_OBJECT} random poses (seed {GENERATED_SEED}) of each "
+        f"of the 20 generated test objects (models/objects/{GENERATED_SET}.yaml, "
+        "drake_hiergrasp.scene.generated); writes grasp_trials_generated.*",
+    )
+    p.add_argument(
         "--seeds",
         type=int,
         nargs="+",
@@ -372,8 +395,11 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
         f"seed: {', '.join(map(str, DEVELOPMENT_SEEDS))})",
     )
     args = p.parse_args(argv)
-    if sum((args.oracle, args.validation, args.development, args.test)) > 1:
-        p.error("--oracle, --validation, --development and --test are different runs: give one")
+    if sum((args.oracle, args.validation, args.development, args.test, args.generated)) > 1:
+        p.error(
+            "--oracle, --validation, --development, --test and --generated are different "
+            "runs: give one"
+        )
     if args.seeds and not args.test:
         p.error("--seeds goes with --test")
     seeds = tuple(args.seeds or TEST_SEEDS) if args.test else ()
@@ -397,6 +423,8 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
         if args.development
         else "test"
         if args.test
+        else "generated"
+        if args.generated
         else ""
     )
     stem = "grasp_trials" + (f"_{flag}" if flag else "")
@@ -417,6 +445,11 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
     if args.development:
         poses = str(novel_poses(DEVELOPMENT_SEED, 5, DEVELOPMENT_POSES))
         args.trials_per_object = 5
+    object_set = GENERATED_SET if args.generated else "novel"
+    if args.generated:
+        args.trials_per_object = GENERATED_PER_OBJECT
+        path = Path(f"data/{GENERATED_SET}_poses_{GENERATED_SEED}.h5")
+        poses = str(novel_poses(GENERATED_SEED, GENERATED_PER_OBJECT, path, GENERATED_SET))
     if args.test:
         args.trials_per_object = 5
         jobs, poses = [], [str(test_poses(seed)) for seed in seeds]
@@ -424,7 +457,7 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
             for j in jobs_from_dataset(path, 5, args.html_dir / f"seed_{seed}", methods):
                 jobs.append(j | {"seed": seed})
     else:
-        jobs = jobs_from_dataset(poses, args.trials_per_object, args.html_dir, methods)
+        jobs = jobs_from_dataset(poses, args.trials_per_object, args.html_dir, methods, object_set)
     if args.objects is not None:
         jobs = [j for j in jobs if j["object"] in args.objects]
     for j in jobs:
@@ -508,6 +541,9 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
             if args.development
             else "# Table III on the test poses: simulated grasp trials on novel objects"
             if args.test
+            else f"# Test: the grasp trials on the 20 generated novel objects "
+            f"({GENERATED_PER_OBJECT} random poses each, seed {GENERATED_SEED})"
+            if args.generated
             else "# Table III on the development poses (the dataset's own novel poses, "
             "which the controller's defaults were chosen on)",
             "",
