@@ -1,5 +1,6 @@
 """The experiments' protocol (``drake_hiergrasp.experiments``): development and test pose
-seeds of Table III kept apart, the test run's summary per seed."""
+seeds of Table III kept apart, the test run's summary per seed, the nested
+cross-validation's choice made without the held-out object."""
 
 import pytest
 
@@ -27,6 +28,7 @@ def test_test_seeds_are_not_development_seeds():
         (["--test", "--seeds", "2017"], "development seeds"),
         (["--seeds", "9001"], "--seeds goes with --test"),
         (["--test", "--validation"], "give one"),
+        (["--generated", "--development"], "give one"),
     ],
 )
 def test_the_protocol_is_enforced(argv, message, capsys):
@@ -122,3 +124,42 @@ def test_a_trials_result_depends_on_the_code_its_workers_run():
     for module in ("trials", "control.sequencer", "features.prediction", "scene.build"):
         assert f"drake_hiergrasp.{module}" in code
     assert "drake_hiergrasp.cli" not in code
+
+
+def test_nested_choice_never_looks_at_the_held_out_object():
+    from drake_hiergrasp.experiments.nested_cv import choose, fold_score
+
+    objs = ["a", "b", "c"]
+
+    def pairs(scores):  # scores[(left_out_1, left_out_2)][scored object]
+        return {frozenset(k): v for k, v in scores.items()}
+
+    # Without "a" the candidate "x" is better on b and c; the models that saw neither a nor
+    # its partner score a itself, and "y" is far better there: the choice for "a" must not
+    # use those scores.
+    pair_scores = {
+        "x": pairs(
+            {
+                ("a", "b"): {"a": 9.0, "b": 1.0},
+                ("a", "c"): {"a": 9.0, "c": 1.0},
+                ("b", "c"): {"b": 5.0, "c": 5.0},
+            }
+        ),
+        "y": pairs(
+            {
+                ("a", "b"): {"a": 0.1, "b": 2.0},
+                ("a", "c"): {"a": 0.1, "c": 2.0},
+                ("b", "c"): {"b": 1.0, "c": 1.0},
+            }
+        ),
+    }
+    chosen, inner = choose(pair_scores, "a", objs)
+    assert chosen == "x" and inner == {"x": 1.0, "y": 2.0}
+    # For "b": x scores a 9.0 (without a, b) and c 5.0 (without b, c); y 0.1 and 1.0.
+    assert choose(pair_scores, "b", objs) == ("y", {"x": 7.0, "y": 0.55})
+    # Ties go to the earlier candidate; a fold without a grasp scores infinitely badly.
+    tie = {"x": pair_scores["x"], "z": pair_scores["x"]}
+    assert choose(tie, "a", objs)[0] == "x"
+    e = {"thumb_tip": 0.01, "index_tip": 0.02, "hand_frame": 0.03}
+    assert fold_score(e) == pytest.approx(0.02)
+    assert fold_score(e | {"hand_frame": float("nan")}) == float("inf")
