@@ -80,9 +80,13 @@ class TrialConfig:
     """The grasp-point generator, by its registered name: 'hier-feat', 'point-cloud',
     'oracle' or one added with ``register_grasp_generator`` (only it changes)."""
     scenario: str = "default"
-    hand_from_tips: float = 1.0
+    hand_from_tips: float = 0.0
     """hier-feat: how much the hand target follows the predicted tips rather than its own
-    features (``drake_hiergrasp.systems.targets_with_posture``)."""
+    features (``drake_hiergrasp.systems.targets_with_posture``). 0, the default, is the
+    design's: the arm goes to the conv-4 features' hand-frame vote (anchored to the
+    object's extent like the tips, ``features.anchoring``); 1 places the hand from the
+    predicted tips. With the anchoring both lifted 49 of 50 and 29 of 30 on the development
+    poses (seeds 3131 and 4242); without it the conv-4 target lifted 37 and 23."""
     controller: ControllerConfig | None = None
     """None: the object type's default (``controller_for``)."""
     max_time: float = 20.0
