@@ -80,6 +80,8 @@ class TrialLog:
     method: str
     setup_error: str = ""
     """Why the trial could not be set up (then nothing was simulated)."""
+    sim_error: str = ""
+    """Why the simulation stopped before the trial ended (Drake refused its state)."""
     p_WO_start: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
     """The object's position before the trial (m, world)."""
     R_WO_start: np.ndarray = field(default_factory=lambda: np.eye(3))
@@ -112,6 +114,17 @@ def judge(log: TrialLog, config) -> TrialResult:
     ``config`` is the trial's ``TrialConfig`` (only ``lift_success`` is read)."""
     if log.setup_error:
         return TrialResult(log.object_name, log.method, False, log.setup_error)
+    if log.sim_error:
+        return TrialResult(
+            log.object_name,
+            log.method,
+            False,
+            log.sim_error,
+            sim_time=log.sim_time,
+            wall_time=log.wall_time,
+            perception_time=log.perception_time,
+            targets=log.targets,
+        )
     modes = [(0.0, log.samples[0].mode.name.lower())]
     moved_before_close = tilt_before_close = 0.0
     disturbed = ""

@@ -256,7 +256,21 @@ def simulate_trial(
 
     log.samples.append(sample())
     while ctx.get_time() < config.max_time:
-        sim.AdvanceTo(ctx.get_time() + SAMPLE_PERIOD)
+        try:
+            sim.AdvanceTo(ctx.get_time() + SAMPLE_PERIOD)
+        except (RuntimeError, SystemExit) as e:
+            # A contact step that diverged: Drake refuses the non-finite state (pydrake
+            # raises its assertion failures as SystemExit). The trial has failed; the
+            # run goes on.
+            first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+            log.sim_error = (
+                f"simulation failed: Drake stopped at {ctx.get_time():.2f} s in the "
+                f"{ctrl.mode(cc).name.lower()} phase ({first.split(' in ')[-1]})"
+            )
+            log.sim_time = ctx.get_time()
+            log.targets = _target_lists(targets)
+            log.wall_time = time.perf_counter() - t_start
+            return log
         log.samples.append(sample())
         if log.samples[-1].mode in (Mode.DONE, Mode.FAILED):
             break
@@ -267,15 +281,19 @@ def simulate_trial(
     log.p_WO_end = poses.Eval(sc)[body].translation()
     log.held = log.samples[-1].touches_hand
     log.mode_end, log.status = ctrl.mode(cc), ctrl.status(cc)
-    log.targets = {
-        "hand_frame": targets.p_WH.tolist(),
-        "thumb_tip": targets.p_WT.tolist(),
-        "index_tip": targets.p_WI.tolist(),
-    }
+    log.targets = _target_lists(targets)
     if g.meshcat is not None and config.html:
         log.html = str(save_recording(g.meshcat, Path(config.html)))
     log.wall_time = time.perf_counter() - t_start
     return log
+
+
+def _target_lists(targets: GraspTargets) -> dict[str, list[float]]:
+    return {
+        "hand_frame": targets.p_WH.tolist(),
+        "thumb_tip": targets.p_WT.tolist(),
+        "index_tip": targets.p_WI.tolist(),
+    }
 
 
 def run_trial(

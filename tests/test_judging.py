@@ -56,3 +56,14 @@ def test_failure_reasons():
     assert judge(_log(GRASP[:6]), config).reason == "timed out after 0.5 s in the close phase"
     setup = judge(TrialLog("tumbler", "hier-feat", setup_error="wrong model: ..."), config)
     assert not setup.success and setup.reason == "wrong model: ..."
+
+
+def test_a_simulation_drake_stopped_is_a_failed_trial_with_its_reason():
+    # What simulate_trial logs when AdvanceTo raised (a diverged contact step): the trial
+    # fails with the reason and keeps its targets, so the failure table can still split it.
+    log = TrialLog("gen_cuboid_00", "hier-feat", sim_time=3.8)
+    log.sim_error = "simulation failed: Drake stopped at 3.79 s in the hand phase (...)"
+    log.targets = {"thumb_tip": [0.5, 0.1, 0.8]}
+    res = judge(log, TrialConfig())
+    assert not res.success and res.reason.startswith("simulation failed")
+    assert res.sim_time == 3.8 and res.targets == log.targets
