@@ -275,9 +275,12 @@ def learn_anchors(
         return None
     # Snap the grasp line onto the footprint's sides only where that makes the
     # demonstrations more consistent (boxes; not cylinders, whose footprint has no sides).
+    # The tips' midpoint counts in the choice (it weighs the grasp line's placement as a
+    # whole, beside each tip's): chosen on the development real sources, where leaving it
+    # out lost 2 of 11 plausible cuboid grasps.
     fits = {snap: _fit(usable, snap, config) for snap in (False, True)}
     snap = min(fits, key=lambda s: sum(v for r in fits[s][1].values() for v in r.values()))
-    rules, spread = fits[snap]
+    rules, spread = ({k: v for k, v in d.items() if k != TIPS} for d in fits[snap])
     return Anchors(rules, snap, config, spread, _direction(usable) if snap else None)
 
 
@@ -327,7 +330,7 @@ def _fit(usable: list, snap: bool, config: AnchorConfig):
             }
         )
     rules, spread = {}, {}
-    for k in (k for k in usable[0][0] if k != TIPS):
+    for k in usable[0][0]:
         rules[k], spread[k] = {}, {}
         for n in AXES:
             x = np.array([r[(k, n)][0] for r in rows])
