@@ -27,7 +27,7 @@ from pydrake.math import RigidTransform, RotationMatrix
 
 from drake_hiergrasp.dataset.demonstration import grasp_targets
 from drake_hiergrasp.errors import FrameError
-from drake_hiergrasp.features.contact import ContactConfig
+from drake_hiergrasp.features.contact import DEFAULT_CONTACT, ContactConfig
 from drake_hiergrasp.features.plausibility import Plausibility, plausibility
 from drake_hiergrasp.features.selection import grasp_in_scene
 from drake_hiergrasp.perception.segmentation import Target, segment_object
@@ -200,7 +200,7 @@ def evaluate_target(
     models: dict,
     backbone,
     resolution_check: bool = False,
-    contact: ContactConfig | None = ContactConfig(),  # noqa: B008 - frozen
+    contact: ContactConfig | None = DEFAULT_CONTACT,
 ) -> TargetResult:
     """Grasps ``t`` with the model of its type (``contact``: then slid onto the observed
     surface, ``grasp_in_scene``), judges it, and asks both models which type it is."""
@@ -305,7 +305,7 @@ def run_benchmark(
     backbone,
     root: Path,
     pictures: Path | None = None,
-    contact: ContactConfig | None = ContactConfig(),  # noqa: B008 - frozen
+    contact: ContactConfig | None = DEFAULT_CONTACT,
 ) -> list[dict]:
     """Evaluates every target (one row each, ``TargetResult`` fields plus ``held_out``);
     with ``pictures``, one PNG per frame with its grasps drawn. A target whose evaluation
@@ -335,7 +335,7 @@ def evaluate_frame(
     models: dict,
     backbone,
     root: Path,
-    contact: ContactConfig | None = ContactConfig(),  # noqa: B008 - frozen
+    contact: ContactConfig | None = DEFAULT_CONTACT,
 ) -> list[dict]:
     """``run_benchmark``'s rows of one frame (``"<source>/<frame>"`` under ``root``)."""
     import traceback

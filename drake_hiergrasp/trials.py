@@ -190,6 +190,15 @@ def _off_table(p_WO: np.ndarray, table_top_z: float) -> bool:
     return p_WO[2] < table_top_z - 0.02 or not np.all(np.isfinite(p_WO))
 
 
+def drake_failure(e: BaseException) -> bool:
+    """Whether ``e`` is one of Drake's failed checks as pydrake raises them (a
+    ``SystemExit`` or ``RuntimeError`` whose text starts "Failure at ..."), not an exit
+    asked for by the program or the user."""
+    if isinstance(e, RuntimeError):
+        return True
+    return isinstance(e, SystemExit) and str(e).lstrip().startswith("Failure at")
+
+
 def simulate_trial(
     config: TrialConfig,
     model: GraspModel | None = None,
@@ -261,7 +270,9 @@ def simulate_trial(
         except (RuntimeError, SystemExit) as e:
             # A contact step that diverged: Drake refuses the non-finite state (pydrake
             # raises its assertion failures as SystemExit). The trial has failed; the
-            # run goes on.
+            # run goes on. Any other exit (Ctrl-C's, sys.exit) is not a trial's to keep.
+            if isinstance(e, SystemExit) and not drake_failure(e):
+                raise
             first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
             log.sim_error = (
                 f"simulation failed: Drake stopped at {ctx.get_time():.2f} s in the "

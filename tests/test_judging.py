@@ -67,3 +67,20 @@ def test_a_simulation_drake_stopped_is_a_failed_trial_with_its_reason():
     res = judge(log, TrialConfig())
     assert not res.success and res.reason.startswith("simulation failed")
     assert res.sim_time == 3.8 and res.targets == log.targets
+
+
+def test_only_drakes_failed_checks_end_a_trial_not_other_exits():
+    # pydrake raises its failed checks (a diverged contact step's non-finite state) as
+    # SystemExit "Failure at ..."; simulate_trial keeps those as the trial's failure but
+    # lets any other exit (sys.exit, a user's interrupt) through.
+    from drake_hiergrasp.trials import drake_failure
+
+    drake = SystemExit(
+        "Failure at multibody/tree/multibody_tree.cc:1234 in SetPositions(): "
+        "condition 'q.allFinite()' failed."
+    )
+    assert drake_failure(drake)
+    assert drake_failure(RuntimeError("MultibodyPlant's discrete update solver failed"))
+    assert not drake_failure(SystemExit(0))
+    assert not drake_failure(SystemExit("usage: ..."))
+    assert not drake_failure(KeyboardInterrupt())

@@ -56,8 +56,8 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
         "Leave-one-object-out cross-validation, mean position error; the paper's Table I in "
         f"parentheses. {res['seconds']:.0f} s on this machine. The last column is not the "
         "paper's: the hand placed from the predicted thumb and index tips and the "
-        "demonstrations' mean hand placement (the grasp trials' hand target).\n\n"
-        + "\n".join(lines)
+        "demonstrations' mean hand placement (the grasp trials' arm target with "
+        "`--hand-from-tips 1`).\n\n" + "\n".join(lines)
     )
     write(
         args,

@@ -32,7 +32,7 @@ import numpy as np
 from tqdm import tqdm
 
 from drake_hiergrasp.experiments.common import argv_or_sys, command, evaluator, parser, write
-from drake_hiergrasp.features.evaluation import _summarise, cv_summary
+from drake_hiergrasp.features.evaluation import cv_summary, summarise_errors
 from drake_hiergrasp.features.model import EFFECTORS
 
 CANDIDATES: dict[str, dict] = {
@@ -122,7 +122,9 @@ def _pair_scores(ev, grasp_type: str, pair: frozenset) -> dict[str, float]:
     ]
     model = ev.learner().learn(train, "hier-feat")
     return {
-        b: fold_score(_summarise(ev.errors(model, ev.ds.select(object_name=b, split="single"))))
+        b: fold_score(
+            summarise_errors(ev.errors(model, ev.ds.select(object_name=b, split="single")))
+        )
         for b in pair
     }
 

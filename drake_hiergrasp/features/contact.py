@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from drake_hiergrasp.features.plausibility import height_above
+from drake_hiergrasp.features.plausibility import behind_surface, height_above
 
 
 @dataclass(frozen=True)
@@ -34,6 +34,10 @@ class ContactConfig:
     front tip then sits at the silhouette's edge), not only through its seen surface."""
 
 
+DEFAULT_CONTACT = ContactConfig()
+"""The contact step as ``grasp_in_scene`` and the real-frame benchmark run it by default."""
+
+
 @dataclass(frozen=True)
 class Contact:
     """What ``touch_surface`` did."""
@@ -43,26 +47,6 @@ class Contact:
     """How far the grasp moved along the line from the front tip to the back tip (m; 0
     when it was left as it was)."""
     moved: bool
-
-
-def _behind(p: np.ndarray, depth: np.ndarray, K: np.ndarray, mask: np.ndarray) -> np.ndarray:
-    """For points p (N, 3): how far each lies behind the surface seen at its pixel (m;
-    negative in front of it), NaN where the pixel is off the frame, off the object or
-    without depth."""
-    h, w = depth.shape
-    out = np.full(len(p), np.nan)
-    z = p[:, 2]
-    ok = z > 1e-3
-    u = np.full(len(p), -1)
-    v = np.full(len(p), -1)
-    u[ok] = np.round(K[0, 0] * p[ok, 0] / z[ok] + K[0, 2]).astype(int)
-    v[ok] = np.round(K[1, 1] * p[ok, 1] / z[ok] + K[1, 2]).astype(int)
-    ok &= (u >= 0) & (u < w) & (v >= 0) & (v < h)
-    idx = np.nonzero(ok)[0]
-    d = depth[v[idx], u[idx]].astype(np.float64)
-    seen = mask[v[idx], u[idx]] & np.isfinite(d) & (d > 0)
-    out[idx[seen]] = z[idx[seen]] - d[seen]
-    return out
 
 
 def touch_surface(
@@ -85,7 +69,7 @@ def touch_surface(
     d = (back - front) / width
     s = np.arange(-config.max_shift, config.max_shift + config.step / 2, config.step)
     line = front[None] + s[:, None] * d[None]
-    g = _behind(line, depth, K, object_mask)
+    g = behind_surface(line, depth, K, object_mask)
     g[height_above(plane_C, line) <= 0] = np.nan
     # Entries: a sample in front of the surface (or, with ``silhouette``, off the object)
     # followed by one behind it; the crossing is interpolated where both see the object.

@@ -109,7 +109,7 @@ class Evaluator:
         ]
         model = self.learner().learn(train, method)
         errs = self.errors(model, self.ds.select(object_name=name, split="single"))
-        return _summarise(errs) | {"type": grasp_type}
+        return summarise_errors(errs) | {"type": grasp_type}
 
     def cross_validation(self, method: str = "hier-feat") -> dict:
         """Leave one object out: train on the other objects of its type, test on its
@@ -166,7 +166,7 @@ def clutter_summary(method: str, cases: list[dict]) -> dict:
     return {"method": method, "failures": failures, "total": len(cases), "cases": cases}
 
 
-def _summarise(errs: list[dict]) -> dict:
+def summarise_errors(errs: list[dict]) -> dict:
     ok = [e for e in errs if "failed" not in e]
     out = {"records": len(errs), "no_grasp": len(errs) - len(ok)}
     for e in EFFECTORS + ((HAND_FROM_TIPS,) if ok and HAND_FROM_TIPS in ok[0] else ()):

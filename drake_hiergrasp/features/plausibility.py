@@ -122,23 +122,29 @@ def _project(K: np.ndarray, p: np.ndarray) -> np.ndarray:
     )
 
 
-def _behind_surface(p: np.ndarray, depth, K, mask, margin: float) -> np.ndarray:
-    """For points p (N, 3): projects onto ``mask`` and lies ``margin`` behind the depth
-    seen there (the object's inside, or its far side)."""
+def behind_surface(p: np.ndarray, depth: np.ndarray, K: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """For points p (N, 3): how far each lies behind the surface seen at its pixel (m;
+    negative in front of it), NaN where the pixel is off the frame, off ``mask`` or
+    without depth."""
     h, w = depth.shape
-    out = np.zeros(len(p), bool)
+    out = np.full(len(p), np.nan)
     ok = p[:, 2] > 1e-3
     uv = np.full((len(p), 2), -1.0)
     uv[ok] = _project(K, p[ok])
     u, v = np.round(uv[:, 0]).astype(int), np.round(uv[:, 1]).astype(int)
-    inside = ok & (u >= 0) & (u < w) & (v >= 0) & (v < h)
-    idx = np.nonzero(inside)[0]
-    for i in idx:
-        if not mask[v[i], u[i]]:
-            continue
-        d = depth[v[i], u[i]]
-        out[i] = np.isfinite(d) and d > 0 and p[i, 2] > d + margin
+    ok &= (u >= 0) & (u < w) & (v >= 0) & (v < h)
+    idx = np.nonzero(ok)[0]
+    d = depth[v[idx], u[idx]].astype(np.float64)
+    seen = mask[v[idx], u[idx]] & np.isfinite(d) & (d > 0)
+    out[idx[seen]] = p[idx[seen], 2] - d[seen]
     return out
+
+
+def _behind_surface(p: np.ndarray, depth, K, mask, margin: float) -> np.ndarray:
+    """For points p (N, 3): projects onto ``mask`` and lies ``margin`` behind the depth
+    seen there (the object's inside, or its far side)."""
+    g = behind_surface(p, depth, K, mask)
+    return np.isfinite(g) & (np.nan_to_num(g, nan=0.0) > margin)
 
 
 def _on_hidden_side(p, pts, depth, K, mask, tolerance: float) -> bool:

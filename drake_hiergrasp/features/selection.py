@@ -18,7 +18,7 @@ import numpy as np
 
 from drake_hiergrasp.errors import LearningError, NoGraspError
 from drake_hiergrasp.features import parallel
-from drake_hiergrasp.features.contact import ContactConfig, touch_surface
+from drake_hiergrasp.features.contact import DEFAULT_CONTACT, ContactConfig, touch_surface
 from drake_hiergrasp.features.model import GraspModel, GraspPrediction
 from drake_hiergrasp.features.prediction import conv5_score, predict
 from drake_hiergrasp.features.tracing import Tracer, perceive_and_trace
@@ -128,7 +128,7 @@ def grasp_in_scene(
     frame: RgbdFrame,
     target: Target | None = None,
     max_objects: int = 8,
-    contact: ContactConfig | None = ContactConfig(),  # noqa: B008 - frozen
+    contact: ContactConfig | None = DEFAULT_CONTACT,
 ) -> SceneGrasp:
     """Grasp points for one object of a real or rendered scene (perceived at the models'
     working resolution, ``working_frame``).
