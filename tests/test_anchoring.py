@@ -11,7 +11,6 @@ from drake_hiergrasp.features.anchoring import (
     Anchors,
     _Extent,
     anchor_grasp,
-    footprint_sides,
     learn_anchors,
 )
 
@@ -98,39 +97,6 @@ def _demos(cases, noise: float = 0.003):
     ]
 
 
-def _side_angle_deg(ext: _Extent) -> float:
-    u, _ = footprint_sides(ext)
-    return float(np.degrees(np.arctan2(u[1], u[0])) % 90)
-
-
-@pytest.mark.parametrize("yaw_deg", [0.0, 17.0, 44.0, 71.0])
-def test_the_footprint_keeps_its_sides_through_stray_pixels_at_its_foot(yaw_deg):
-    # The box seen from the camera at -x, with a streak of mixed depth pixels along its foot
-    # running away from the camera, as real sensors give at an edge over the table (1.5 %
-    # of the points, fewer than FOOTPRINT_QUANTILE). The extreme-point rectangle
-    # (cv2.minAreaRect, the earlier measure) turned toward the streak at 44 and 71 deg; the
-    # quantile rectangle keeps the box's sides.
-    ext, _ = box(0.12, 0.06, 0.15, np.radians(yaw_deg))
-    P = ext.points
-    n = int(0.015 * len(P))
-    along = RNG.uniform(0.0, 0.12, n)
-    foot = np.array([0.6, 0.1, 0.0]) + _rot(np.radians(yaw_deg)) @ [0.03, -0.06, 0.0]
-    streak = foot + np.outer(along, [np.cos(0.6), np.sin(0.6), 0.0])
-    streak[:, 2] = RNG.uniform(0.011, 0.03, n)
-    noisy = extent(np.concatenate([P, streak]))
-    for e in (ext, noisy):
-        got = _side_angle_deg(e)
-        assert min(abs(got - yaw_deg), 90 - abs(got - yaw_deg)) < 2.0
-
-
-def test_the_footprint_of_a_thinned_view_turns_by_under_a_degree():
-    # The same box seen with a quarter of the points (half the resolution in each image
-    # direction): the sides agree within a degree.
-    ext, _ = box(0.10, 0.07, 0.12, np.radians(25))
-    quarter = extent(ext.points[::4])
-    assert abs(_side_angle_deg(ext) - _side_angle_deg(quarter)) < 1.0
-
-
 def test_box_anchors_are_the_rule():
     a = learn_anchors(_demos(BOXES))
     assert a.snap  # box grasps lie along the footprint's sides
@@ -170,9 +136,8 @@ def test_far_anchor_is_left_alone_and_near_one_taken_whole():
     side = np.array([0.0, 1.0, 0.0])
     far = {k: p + 2.5 * cfg.max_shift * side for k, p in truth.items()}
     out = anchor_grasp(far, ext, a)
-    for k in ("thumb_tip", "index_tip"):  # along the side: not moved (the sides' rotation
-        # is measured to a fraction of a degree, so the other axes' moves leak a little)
-        assert out.points_C[k][1] == pytest.approx(far[k][1], abs=1e-3)
+    for k in ("thumb_tip", "index_tip"):  # along the side: not moved
+        assert out.points_C[k][1] == pytest.approx(far[k][1], abs=1e-9)
     near = {k: p + 0.8 * cfg.max_shift * side for k, p in truth.items()}
     out = anchor_grasp(near, ext, a)
     for k in ("thumb_tip", "index_tip"):

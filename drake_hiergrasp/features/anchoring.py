@@ -27,6 +27,7 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, field
 from functools import cached_property
 
+import cv2
 import numpy as np
 
 from drake_hiergrasp.features.plausibility import height_above, object_points
@@ -40,16 +41,12 @@ PRIOR_AGREEMENT = 0.9
 """``Anchors.direction`` is kept when it picks this share of the demonstrations' own
 footprint sides."""
 TIPS = "tips"
+"""The tips' midpoint (the hand frame's 'tips' anchor), a pseudo-point in learning."""
 SNAP_TOLERANCE = 1.05
 """Learning snaps to the footprint when the demonstrations' residual snapped is at most this
-times their residual as demonstrated (boxes: 0.87-0.93 on the paper-like renders, 1.004
-on the realistic ones; cylinders 1.5-3)."""
-FOOTPRINT_QUANTILE = 0.02
-"""The footprint's sides are measured between this quantile of the object's points and 1
-minus it (``footprint_sides``), as the extent's ends are (``AnchorConfig.quantile``)."""
-FOOTPRINT_POINTS = 2000
-"""At most this many of the object's points measure the footprint's rotation."""
-"""The tips' midpoint (the hand frame's 'tips' anchor), a pseudo-point in learning."""
+times their residual as demonstrated (``learn_anchors``). Measured: boxes 0.87-0.92 on the
+paper-like renders and 0.999 on the realistic ones (a near tie, which the quantile footprint
+of commit 6bc2324 turned to 1.004, and so off), cylinders 2.0-3.5."""
 
 
 @dataclass(frozen=True)
@@ -198,40 +195,21 @@ def grasp_axes(points: dict[str, np.ndarray], up: np.ndarray):
 
 
 def footprint_sides(ext: _Extent) -> tuple[np.ndarray, np.ndarray]:
-    """The two horizontal directions of the sides of the object's footprint: the rotation
-    of the rectangle of smallest area that holds its points seen from above, each side
-    measured between quantiles (``FOOTPRINT_QUANTILE``) rather than at the extreme points,
-    so that a few stray depth pixels (flying pixels at an edge, another resolution's
-    resampling) do not turn it. (Keeping only the upper half of the points, against the
-    mixed pixels along an object's foot, lost a plausible grasp of a leaning box on the
-    development real sources and moved no median: not kept.)"""
+    """The two horizontal directions of the sides of the object's footprint (its points'
+    smallest enclosing rectangle on the table).
+
+    Measured from the extreme points, so a few stray depth pixels can turn it: on the
+    half-resolution m2t2_real frames it turned three boxes' sides by 30-40 deg. The
+    rectangle of least area between the points' 2 % quantiles (commit 6bc2324) kept those
+    sides and halved the resolution shift's median on the development sources, but the
+    held-out sources' plausible cuboid grasps fell from 84 % to 78 %: not kept."""
     up = ext.up
     a = _unit(np.cross(up, [1.0, 0.0, 0.0]))
     if a is None:
         a = _unit(np.cross(up, [0.0, 1.0, 0.0]))
     b = np.cross(up, a)
-    xy = np.stack([ext.points @ a, ext.points @ b], 1)
-    if len(xy) > FOOTPRINT_POINTS:  # evenly thinned: the quantiles need no more
-        xy = xy[np.linspace(0, len(xy) - 1, FOOTPRINT_POINTS).astype(int)]
-
-    n = len(xy)
-    k = (int(FOOTPRINT_QUANTILE * (n - 1)), int(round((1 - FOOTPRINT_QUANTILE) * (n - 1))))
-
-    def area(angles: np.ndarray) -> np.ndarray:
-        c, s = np.cos(angles), np.sin(angles)
-        su = np.partition(xy[:, :1] * c + xy[:, 1:] * s, k, axis=0)
-        sv = np.partition(xy[:, 1:] * c - xy[:, :1] * s, k, axis=0)
-        return (su[k[1]] - su[k[0]]) * (sv[k[1]] - sv[k[0]])
-
-    coarse = np.radians(np.arange(0.0, 90.0, 2.0))
-    best = coarse[int(np.argmin(area(coarse)))]
-    # The trimmed area is flat within a degree or two of the best rotation (and, for a
-    # filled rectangle, lowest a little to either side of it): the middle of the angles
-    # within 1 % of the least area is the rotation, steadier than the argmin.
-    fine = best + np.radians(np.arange(-6.0, 6.0001, 0.25))
-    a_fine = area(fine)
-    near = fine[a_fine <= 1.01 * a_fine.min()]
-    angle = (near.min() + near.max()) / 2
+    xy = np.stack([ext.points @ a, ext.points @ b], 1).astype(np.float32)
+    angle = np.radians(cv2.minAreaRect(xy)[2])
     u = np.cos(angle) * a + np.sin(angle) * b
     return u, np.cross(up, u)
 
