@@ -163,3 +163,39 @@ def test_nested_choice_never_looks_at_the_held_out_object():
     e = {"thumb_tip": 0.01, "index_tip": 0.02, "hand_frame": 0.03}
     assert fold_score(e) == pytest.approx(0.02)
     assert fold_score(e | {"hand_frame": float("nan")}) == float("inf")
+
+
+@pytest.mark.slow
+def test_clutter_with_the_object_chosen_grasps_one_object_region(small_dataset, squeezenet):
+    """Table II's second clutter protocol: each scene split into its object regions, the
+    model's conv-5 features choose one, the grasp is predicted on it alone; both protocols
+    share one learned model and give one case per scene."""
+    import numpy as np
+
+    from drake_hiergrasp.dataset.store import GraspDataset
+    from drake_hiergrasp.features.evaluation import ClutterCriteria, Evaluator
+    from drake_hiergrasp.perception.segmentation import segment_object
+
+    with GraspDataset.open(small_dataset) as ds:
+        ev = Evaluator(ds, squeezenet, progress=False, workers=1)
+        whole = ev.clutter_cases("hier-feat", "cuboid", ClutterCriteria())
+        chosen = ev.clutter_cases("hier-feat", "cuboid", ClutterCriteria(), choose=True)
+        assert len(ev._clutter_models) == 1
+        scenes = ds.select(grasp_type="cuboid", split="clutter")
+        assert [c["record"] for c in chosen] == [c["record"] for c in whole]
+        assert len(chosen) == len(scenes) > 0
+        model = ev.clutter_model("hier-feat", "cuboid")
+        for i, case in zip(scenes, chosen):
+            r = ev.record(i)
+            seg = segment_object(r.frame, model.perception.segmentation)
+            mask = ev._chosen_tracer(model, r).p.segmentation.raw_mask
+            # The grasp sees one of the scene's object regions, not the whole table top.
+            assert len(seg.objects) > 1
+            assert any(np.array_equal(mask, o) for o in seg.objects)
+            assert mask.sum() < ev.learner().tracer(r).p.segmentation.raw_mask.sum()
+            if "failed" not in case:
+                assert case["success"] == (
+                    case["thumb_tip"] < 0.05
+                    and case["index_tip"] < 0.05
+                    and case["hand_frame"] < 0.10
+                )

@@ -200,7 +200,10 @@ def evaluation_job(ev, job: dict) -> dict:
         return ev.cv_fold(job["method"], job["type"], job["object"])
     from drake_hiergrasp.features.evaluation import ClutterCriteria
 
-    return {"cases": ev.clutter_cases(job["method"], job["type"], ClutterCriteria())}
+    args = (job["method"], job["type"], ClutterCriteria())
+    # Both protocols on one learned model: the whole scene in one mask (the paper's) and
+    # the object chosen by the conv-5 features first (``grasp_in_scene``'s).
+    return {"cases": ev.clutter_cases(*args), "cases_chosen": ev.clutter_cases(*args, True)}
 
 
 def run_evaluation(
@@ -208,7 +211,8 @@ def run_evaluation(
 ) -> dict:
     """Table I's folds (and with ``clutter`` Table II's clutter cases) of each method as
     jobs on ``runner`` (``drake_hiergrasp.jobs``); ``{"cv": {method: result}, "clutter":
-    {method: result}}`` in the shapes of ``Evaluator.cross_validation`` and ``.clutter``.
+    {method: result}, "clutter_chosen": {method: result}}`` in the shapes of
+    ``Evaluator.cross_validation`` and ``.clutter`` (``clutter_chosen``: ``choose=True``).
     A job that failed raises ``ExperimentError`` naming it (a table with a hole in it would
     be wrong)."""
     from drake_hiergrasp.dataset.store import GraspDataset
@@ -266,15 +270,16 @@ def run_evaluation(
             f"{failed[0].error.splitlines()[0]} (rerun with --resume to run only those)"
         )
     seconds = time.perf_counter() - t0
-    res: dict = {"cv": {}, "clutter": {}}
+    res: dict = {"cv": {}, "clutter": {}, "clutter_chosen": {}}
     for m in methods:
         per_object = {name: out[f"cv/{m}/{t}/{name}"].result for t, name in folds}
         res["cv"][m] = cv_summary(m, per_object, folds) | {"seconds": seconds}
         if clutter:
-            cases = [
-                c for t in ("cylinder", "cuboid") for c in out[f"clutter/{m}/{t}"].result["cases"]
-            ]
-            res["clutter"][m] = clutter_summary(m, cases)
+            for key, field in (("clutter", "cases"), ("clutter_chosen", "cases_chosen")):
+                cases = [
+                    c for t in ("cylinder", "cuboid") for c in out[f"clutter/{m}/{t}"].result[field]
+                ]
+                res[key][m] = clutter_summary(m, cases)
     return res
 
 

@@ -7,7 +7,9 @@ Reproduce:  .venv/bin/python experiments/comparison.py
 Single object: the cross-validation average grasp position error (cm), averaged over the
 three end effectors and both object types. Clutter: train on all 60 single-object records of
 a type, test on its 12 cluttered scenes; a case fails unless thumb and index errors are both
-below 5 cm and the hand-frame error below 10 cm. Writes
+below 5 cm and the hand-frame error below 10 cm. The clutter scenes are run twice: the
+whole scene in one mask (the paper's protocol) and with the object region chosen first by
+the model's conv-5 features (``selection.choose_object``, as ``grasp_in_scene`` does). Writes
 experiments/results/comparison.{json,md}.
 """
 
@@ -44,16 +46,19 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
     args = p.parse_args(argv)
     runner = runner_from_args(args, args.out / "comparison.jsonl")
     res = run_evaluation(args, runner, list(METHODS), clutter=True)
-    cv_cm, failures, details, total = {}, {}, {}, 0
+    cv_cm, failures, chosen, details, total = {}, {}, {}, {}, 0
     for method in METHODS:
         cv = res["cv"][method]
         cv_cm[method] = float(
             100 * np.mean([cv["average"][t][e] for t in ("cylinder", "cuboid") for e in EFFECTORS])
         )
-        cl = res["clutter"][method]
-        failures[method], total = cl["failures"], cl["total"]
-        details[method] = {"cross_validation": cv, "clutter": cl}
-        print(f"{method}: {cv_cm[method]:.3f} cm, clutter failures {cl['failures']}/{total}")
+        cl, ch = res["clutter"][method], res["clutter_chosen"][method]
+        failures[method], chosen[method], total = cl["failures"], ch["failures"], cl["total"]
+        details[method] = {"cross_validation": cv, "clutter": cl, "clutter_chosen": ch}
+        print(
+            f"{method}: {cv_cm[method]:.3f} cm, clutter failures {cl['failures']}/{total}, "
+            f"with the object chosen first {ch['failures']}/{total}"
+        )
     lines = [
         "| | " + " | ".join(METHODS) + " |",
         "|---|" + "---|" * len(METHODS),
@@ -63,11 +68,21 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
         f"| clutter: failed cases of {total} | "
         + " | ".join(f"{failures[m]} ({PAPER_CLUTTER[m]})" for m in METHODS)
         + " |",
+        f"| clutter, the object chosen first: failed cases of {total} | "
+        + " | ".join(str(chosen[m]) for m in METHODS)
+        + " |",
     ]
-    md = "Our results; the paper's Table II in parentheses.\n\n" + "\n".join(lines)
+    md = (
+        "Our results; the paper's Table II in parentheses. Clutter: the whole scene in one "
+        "mask, as the paper's features saw it; the last row chooses the object region first "
+        "by each model's conv-5 features (`selection.choose_object`, what `grasp_in_scene` "
+        "and `hiergrasp predict` do in a scene without a target), then grasps it.\n\n"
+        + "\n".join(lines)
+    )
     result = {
         "single_object_cv_error_cm": cv_cm,
         "clutter_failures": failures,
+        "clutter_failures_chosen": chosen,
         "clutter_total": total,
         "paper": {"single_object_cv_error_cm": PAPER_CV_CM, "clutter_failures": PAPER_CLUTTER},
         "details": details,

@@ -174,6 +174,8 @@ def _dev_variant(args, ev: Evaluator, name: str, commit: str) -> None:
         cl = ev.clutter("hier-feat")
         out["clutter_failures"] = cl["failures"]
         out["clutter_total"] = cl["total"]
+        # The object chosen by the model's conv-5 features first (grasp_in_scene's way).
+        out["clutter_failures_chosen"] = ev.clutter("hier-feat", choose=True)["failures"]
     out["seconds"] = time.perf_counter() - t0
     args.out.mkdir(parents=True, exist_ok=True)
     path = args.out / f"{Path(args.dataset).stem}__{name}.json"
@@ -190,6 +192,8 @@ def _row(name: str, r: dict) -> str:
         for k in ("thumb_tip", "index_tip", "hand_frame")
     ]
     clutter = f"{r['clutter_failures']}/{r['clutter_total']}" if "clutter_failures" in r else "-"
+    if "clutter_failures_chosen" in r:
+        clutter += f" ({r['clutter_failures_chosen']} chosen)"
     return f"| {name} | " + " | ".join(cells) + f" | {r['single_cm']:.3f} | {clutter} |"
 
 
@@ -201,6 +205,8 @@ def _reported(d: dict) -> dict:
         out = {"average": hf["cross_validation"]["average"]}
         out |= {"clutter_failures": hf["clutter"]["failures"]}
         out |= {"clutter_total": hf["clutter"]["total"]}
+        if "clutter_failures_chosen" in d:
+            out["clutter_failures_chosen"] = d["clutter_failures_chosen"]["hier-feat"]
         out["table_ii"] = d["single_object_cv_error_cm"]
         out["table_ii_clutter"] = d["clutter_failures"]
     else:
@@ -246,7 +252,9 @@ def table(args) -> None:
         "Cuboid precision ablation (issue 13, item 2): leave-one-object-out error (cm) of "
         "each idea, screened on development renders (other seeds than the reported "
         "datasets). Table II single: the mean of the six Table I figures; clutter: "
-        f"hier-feat failures of 24. Commit {result['commit']}; the reported sets are seed "
+        "hier-feat failures of 24 with the whole scene in one mask (the paper's protocol), "
+        "in parentheses where measured with the object chosen by the conv-5 features first "
+        f"(`grasp_in_scene`'s way). Commit {result['commit']}; the reported sets are seed "
         "2017's.\n\n"
         f"{head}\n{_row('the paper (Ku et al. 2017)', paper)}\n\n"
         + "\n\n".join(sections)

@@ -14,12 +14,14 @@ import numpy as np
 from tqdm import tqdm
 
 from drake_hiergrasp.dataset.store import GraspDataset
-from drake_hiergrasp.errors import LearningError
+from drake_hiergrasp.errors import FrameError, LearningError
 from drake_hiergrasp.features.learning import FeatureLearner
 from drake_hiergrasp.features.model import EFFECTORS, FeatureConfig, grasp_frame
 from drake_hiergrasp.features.prediction import predict
+from drake_hiergrasp.features.selection import choose_object
 from drake_hiergrasp.perception.backbones import Backbone
 from drake_hiergrasp.perception.masked_cnn import PerceptionConfig
+from drake_hiergrasp.perception.segmentation import segment_object
 
 HAND_FROM_TIPS = "hand_from_tips"
 """Error key of the hand position implied by the predicted tips (not one of the paper's)."""
@@ -51,6 +53,7 @@ class Evaluator:
     """More ``LocateRule``s the tracers memoise locations by (``FeatureLearner``)."""
     tracers: dict = field(default_factory=dict)
     _records: dict = field(default_factory=dict)
+    _clutter_models: dict = field(default_factory=dict)
 
     def record(self, i: int):
         if i not in self._records:
@@ -67,15 +70,21 @@ class Evaluator:
             also_rules=self.also_rules,
         )
 
-    def errors(self, model, indices: list[int]) -> list[dict]:
-        """Per record: error (m) of each end effector, or None when no grasp was found."""
+    def errors(self, model, indices: list[int], choose: bool = False) -> list[dict]:
+        """Per record: error (m) of each end effector, or None when no grasp was found.
+
+        ``choose``: the record's scene is split into its object regions and the model grasps
+        the one its conv-5 features respond to most (``selection.choose_object``, as
+        ``grasp_in_scene`` does for a scene without a target); otherwise the whole table top
+        is perceived in one mask and the features find the object (the paper's protocol)."""
         learner = self.learner()
         out = []
         for i in indices:
             r = self.record(i)
             try:
-                pred = predict(model, self.backbone, tracer=learner.tracer(r))
-            except LearningError as e:
+                tracer = self._chosen_tracer(model, r) if choose else learner.tracer(r)
+                pred = predict(model, self.backbone, tracer=tracer)
+            except (LearningError, FrameError) as e:
                 out.append({"record": r.record_id, "failed": str(e)})
                 continue
             err = {"record": r.record_id} | {
@@ -91,6 +100,12 @@ class Evaluator:
                 err[HAND_FROM_TIPS] = float(np.linalg.norm(p_H - r.p_CH))
             out.append(err)
         return out
+
+    def _chosen_tracer(self, model, record):
+        """The tracer of the object region of ``record``'s scene that ``model``'s conv-5
+        features choose (``errors(choose=True)``)."""
+        seg = segment_object(record.frame, model.perception.segmentation)
+        return choose_object([model], self.backbone, record.frame, seg).tracer
 
     def cv_folds(self) -> list[tuple[str, str]]:
         """The cross-validation's folds: (grasp type, held-out object), in order."""
@@ -122,13 +137,24 @@ class Evaluator:
         }
         return cv_summary(method, per_object, folds) | {"seconds": time.perf_counter() - t0}
 
-    def clutter_cases(self, method: str, grasp_type: str, criteria: ClutterCriteria) -> list:
+    def clutter_model(self, method: str, grasp_type: str):
+        """``method``'s model from all single-object records of ``grasp_type`` (memoised)."""
+        key = (method, grasp_type)
+        if key not in self._clutter_models:
+            train = [self.record(i) for i in self.ds.select(grasp_type=grasp_type, split="single")]
+            self._clutter_models[key] = self.learner().learn(train, method)
+        return self._clutter_models[key]
+
+    def clutter_cases(
+        self, method: str, grasp_type: str, criteria: ClutterCriteria, choose: bool = False
+    ) -> list:
         """Train on all single-object records of ``grasp_type``, test on its clutter
-        scenes: one case per scene (its errors and ``success``)."""
-        train = [self.record(i) for i in self.ds.select(grasp_type=grasp_type, split="single")]
-        model = self.learner().learn(train, method)
+        scenes: one case per scene (its errors and ``success``); ``choose``: the object
+        chosen by the model's conv-5 features first (``errors``)."""
+        model = self.clutter_model(method, grasp_type)
         cases = []
-        for err in self.errors(model, self.ds.select(grasp_type=grasp_type, split="clutter")):
+        scenes = self.ds.select(grasp_type=grasp_type, split="clutter")
+        for err in self.errors(model, scenes, choose):
             ok = (
                 "failed" not in err
                 and err["thumb_tip"] < criteria.finger
@@ -138,10 +164,20 @@ class Evaluator:
             cases.append(err | {"success": bool(ok)})
         return cases
 
-    def clutter(self, method: str = "hier-feat", criteria: ClutterCriteria | None = None) -> dict:
-        """Train on all single-object records of a type, test on its clutter scenes."""
+    def clutter(
+        self,
+        method: str = "hier-feat",
+        criteria: ClutterCriteria | None = None,
+        choose: bool = False,
+    ) -> dict:
+        """Train on all single-object records of a type, test on its clutter scenes
+        (``choose``: see ``errors``)."""
         criteria = criteria or ClutterCriteria()
-        cases = [c for t in ("cylinder", "cuboid") for c in self.clutter_cases(method, t, criteria)]
+        cases = [
+            c
+            for t in ("cylinder", "cuboid")
+            for c in self.clutter_cases(method, t, criteria, choose)
+        ]
         return clutter_summary(method, cases)
 
 
