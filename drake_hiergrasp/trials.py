@@ -191,9 +191,9 @@ def _off_table(p_WO: np.ndarray, table_top_z: float) -> bool:
 
 
 def drake_failure(e: BaseException) -> bool:
-    """Whether ``e`` is one of Drake's failed checks as pydrake raises them (a
-    ``SystemExit`` or ``RuntimeError`` whose text starts "Failure at ..."), not an exit
-    asked for by the program or the user."""
+    """Whether ``e`` is Drake failing as pydrake raises it (any ``RuntimeError``, or a
+    ``SystemExit`` whose text starts "Failure at ...", a failed check), not an exit asked
+    for by the program or the user."""
     if isinstance(e, RuntimeError):
         return True
     return isinstance(e, SystemExit) and str(e).lstrip().startswith("Failure at")
