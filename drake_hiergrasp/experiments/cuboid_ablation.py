@@ -74,8 +74,8 @@ DESCRIPTION = {
 }
 
 NOT_MEASURED = """Ideas of the issue not measured in this ablation (2 shared CPU cores): vgg19
-(defined above; a dev run was stopped unfinished after 11 minutes, where SqueezeNet's
-takes 3-10), more varied training boxes (needs a dataset generator change), and a soft conv-5 selection for
+(defined above; a dev run was stopped after 2 of its 12 folds: the first took 86 minutes
+behind other work, the second 9.5 alone, where SqueezeNet's whole row takes 2-10), more varied training boxes (needs a dataset generator change), and a soft conv-5 selection for
 resolution stability on real frames."""
 
 PAPER_TABLE_I = {
