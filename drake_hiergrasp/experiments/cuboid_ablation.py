@@ -43,6 +43,7 @@ from drake_hiergrasp.perception.masked_cnn import CropConfig, PerceptionConfig
 VARIANTS: dict[str, dict] = {
     "paper": {},
     "anchor": {"anchor": True},
+    "anchor_any": {"anchor": True, "hand_anchor": "any"},
     "peak": {"locate_by": "peak"},
     "top": {"locate_by": "top"},
     "top20": {"locate_by": "top", "locate_top_fraction": 0.2},
@@ -60,6 +61,8 @@ VARIANTS: dict[str, dict] = {
 DESCRIPTION = {
     "paper": "the paper's method: gradient-weighted mean, 227 px crop, fire7/8/9",
     "anchor": "voted points moved onto the object's observed extent (features.anchoring)",
+    "anchor_any": "as anchor, the hand frame anchored wherever fits the demonstrations best "
+    "(hand_anchor=any; before session 11), not on the tips",
     "peak": "feature at its smoothed gradient's maximum (locate_by=peak)",
     "top": "mean of the strongest 5 % of the gradient pixels (locate_by=top)",
     "top20": "mean of the strongest 20 % of the gradient pixels",
@@ -85,7 +88,7 @@ PAPER_TABLE_I = {
 PAPER_TABLE_II = {"single_cm": 1.719, "clutter_failures": 2}
 
 
-RULE_KEYS = ("locate_by", "locate_top_fraction", "locate_edge_px", "anchor")
+RULE_KEYS = ("locate_by", "locate_top_fraction", "locate_edge_px", "anchor", "hand_anchor")
 """The variant keys that change only where features are located, or what is done with
 their votes (such variants share one run's traced paths: ``Tracer``'s ``also`` rules)."""
 

@@ -37,6 +37,19 @@ AXES = ("grasp", "side", "up")
 HORIZONTAL_ANCHORS = ("near", "centre", "far", "tips")
 UP_ANCHORS = ("table", "top", "fraction", "tips")
 """Anchors along each axis; 'tips' (the hand frame's only) is the anchored tips' midpoint."""
+HAND_ANCHORS = ("prefer-tips", "tips", "any")
+"""What ``learn_anchors`` anchors the hand frame to along each axis
+(``FeatureConfig.hand_anchor``): the tips' midpoint unless another anchor fits the
+demonstrations clearly better (``HAND_TIPS_TOLERANCE``), the tips' midpoint always, or
+whichever anchor fits best."""
+HAND_TIPS_TOLERANCE = 0.75
+"""With 'prefer-tips', the hand frame follows the tips along an axis unless another
+anchor's residual on the demonstrations is below this times the tips' (the fingers hold
+the hand; an anchor on the object's extent that fits the training boxes a little better
+does not carry over to a box of another height). Measured on the development renders'
+folds: boxes 0.85-1.0 on every axis (the table under the hand fitted 0.85 of the tips
+with the flat bandage box left out, and then missed it by 3.5 cm), cylinders 0.4-0.55
+along the grasp and side axes (the hand wraps the cylinder: its far side places it)."""
 PRIOR_AGREEMENT = 0.9
 """``Anchors.direction`` is kept when it picks this share of the demonstrations' own
 footprint sides."""
@@ -273,9 +286,13 @@ def _target(
 def learn_anchors(
     demos: list[tuple[dict[str, np.ndarray], _Extent | None]],
     config: AnchorConfig | None = None,
+    hand_anchor: str = "prefer-tips",
 ) -> Anchors | None:
     """The anchors of ``demos`` (per demonstration: its end effectors' points and the
-    demonstrated object's extent, ``object_extent``); None when fewer than 2 have both."""
+    demonstrated object's extent, ``object_extent``); None when fewer than 2 have both.
+    ``hand_anchor`` (``HAND_ANCHORS``): where the hand frame is anchored."""
+    if hand_anchor not in HAND_ANCHORS:
+        raise ValueError(f"hand_anchor must be one of {HAND_ANCHORS}, got {hand_anchor!r}")
     config = config or AnchorConfig()
     usable = [
         (p | {TIPS: (p["thumb_tip"] + p["index_tip"]) / 2}, x)
@@ -291,9 +308,12 @@ def learn_anchors(
     # The tips' midpoint counts in the choice (it weighs the grasp line's placement as a
     # whole, beside each tip's): chosen on the development real sources, where leaving it
     # out lost 2 of 11 plausible cuboid grasps.
+    # (The choice to snap weighs every anchor, whatever ``hand_anchor`` keeps after.)
     fits = {snap: _fit(usable, snap, config) for snap in (False, True)}
     total = {s: sum(v for r in fits[s][1].values() for v in r.values()) for s in fits}
     snap = total[True] <= SNAP_TOLERANCE * total[False]
+    if hand_anchor != "any":
+        fits[snap] = _fit(usable, snap, config, hand_anchor)
     rules, spread = ({k: v for k, v in d.items() if k != TIPS} for d in fits[snap])
     return Anchors(rules, snap, config, spread, _direction(usable) if snap else None)
 
@@ -326,9 +346,11 @@ def _direction(usable: list) -> tuple[float, float, float, float] | None:
     return (float(g[0]), float(g[1]), float(side[0]), float(side[1]))
 
 
-def _fit(usable: list, snap: bool, config: AnchorConfig):
+def _fit(usable: list, snap: bool, config: AnchorConfig, hand_anchor: str = "any"):
     """Per end effector and axis, the anchor with the smallest residual over the
-    demonstrations (rules) and that residual (m, rms)."""
+    demonstrations (rules) and that residual (m, rms); the hand frame's among the tips
+    alone where ``hand_anchor`` is 'tips', among the tips and the anchors that fit clearly
+    better (``HAND_TIPS_TOLERANCE``) where it is 'prefer-tips'."""
     rows = []
     for pts, ext in usable:
         t, e = grasp_axes(pts, ext.up)
@@ -351,6 +373,8 @@ def _fit(usable: list, snap: bool, config: AnchorConfig):
             v = np.array([r[(k, n)][1] for r in rows])
             candidates = []
             for j, anchor in enumerate(UP_ANCHORS if n == "up" else HORIZONTAL_ANCHORS):
+                if k == "hand_frame" and hand_anchor == "tips" and anchor != "tips":
+                    continue
                 if anchor == "tips":
                     if k != "hand_frame":
                         continue
@@ -365,6 +389,10 @@ def _fit(usable: list, snap: bool, config: AnchorConfig):
                     off = float(np.median(x - v[:, j]))
                     res = x - v[:, j] - off
                 candidates.append((float(np.sqrt(np.mean(res**2))), anchor, off))
+            if k == "hand_frame" and hand_anchor == "prefer-tips":
+                tips = next(c for c in candidates if c[1] == TIPS)
+                candidates = [c for c in candidates if c[0] < HAND_TIPS_TOLERANCE * tips[0]]
+                candidates = candidates or [tips]
             rms, anchor, off = min(candidates)
             rules[k][n] = (anchor, off)
             spread[k][n] = rms

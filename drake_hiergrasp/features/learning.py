@@ -464,18 +464,18 @@ class FeatureLearner:
             posture=hand_posture(records, R_CT),
             conv5_reference=[float(np.mean([t.conv5_max(f)[1] for t in tracers])) for f in conv5],
             voting=strategy.voting,
-            anchors=self._anchors(records, tracers) if cfg.anchor else None,
+            anchors=self._anchors(records, tracers, cfg.hand_anchor) if cfg.anchor else None,
         )
 
     @staticmethod
-    def _anchors(records: list, tracers: list[Tracer]):
+    def _anchors(records: list, tracers: list[Tracer], hand_anchor: str):
         """Where the demonstrated points lie on each demonstration's observed object."""
         config = AnchorConfig()
         demos = []
         for r, t in zip(records, tracers):
             points = {"hand_frame": r.p_CH, "thumb_tip": r.p_CT, "index_tip": r.p_CI}
             demos.append((points, perceived_extent(t.p, (r.p_CT + r.p_CI) / 2, config)))
-        return learn_anchors(demos, config)
+        return learn_anchors(demos, config, hand_anchor)
 
     def locate(
         self,

@@ -67,6 +67,15 @@ class FeatureConfig:
     """Whether the model learns where its grasp points lie on the object's observed extent
     and prediction moves the voted points there (``features.anchoring``); False: the
     paper's vote alone. Chosen on the development renders (see the README)."""
+    hand_anchor: str = "prefer-tips"
+    """Where learning anchors the hand frame along each axis
+    (``features.anchoring.learn_anchors``): 'prefer-tips', on the anchored tips' midpoint
+    unless an anchor on the object's extent fits the demonstrations clearly better
+    (``anchoring.HAND_TIPS_TOLERANCE``: the fingers hold the hand, so on a box of another
+    height or depth than the training boxes the hand moves with its tips); 'tips', on the
+    tips always; 'any', whichever anchor fits best (the object's table, top, near or far
+    end, or the tips; before this option). Chosen on the development renders (see the
+    README)."""
 
     def locate_rule(self) -> LocateRule:
         """The ``LocateRule`` of ``locate_by`` and its parameters."""

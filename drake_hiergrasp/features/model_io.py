@@ -27,6 +27,7 @@ from drake_hiergrasp import __version__
 from drake_hiergrasp.errors import RIGID_TOL, ModelFileError, check_rigid, is_finite_number
 from drake_hiergrasp.features.anchoring import AXES as ANCHOR_AXES
 from drake_hiergrasp.features.anchoring import (
+    HAND_ANCHORS,
     HORIZONTAL_ANCHORS,
     UP_ANCHORS,
     AnchorConfig,
@@ -120,7 +121,7 @@ POSITIVE = {"n5", "n4", "n3", "n", "eps", "min_votes", "min_records", "stride", 
 POSITIVE |= {"ransac_iterations", "plane_distance", "max_height", "min_side"}
 FRACTIONS = {"min_located_fraction", "min_plane_fraction", "ring_fraction"}
 FRACTIONS |= {"locate_top_fraction", "quantile"}
-CHOICES = {"keep": ("all", "largest"), "locate_by": LOCATE_BY}
+CHOICES = {"keep": ("all", "largest"), "locate_by": LOCATE_BY, "hand_anchor": HAND_ANCHORS}
 MAX_OFFSET_M = 1.0
 """A feature-to-effector offset longer than this (m) is refused as nonsense."""
 MAX_UNCOMPRESSED = 256 << 20
