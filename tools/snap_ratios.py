@@ -24,7 +24,7 @@ def ratio(demos: list) -> float:
     config = anchoring.AnchorConfig()
     total = {}
     for snap in (False, True):
-        _, spread = anchoring._fit(demos, snap, config)
+        _, spread = anchoring.fit_rules(demos, snap, config)
         total[snap] = sum(v for r in spread.values() for v in r.values())
     return total[True] / total[False]
 

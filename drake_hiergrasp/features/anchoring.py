@@ -309,11 +309,11 @@ def learn_anchors(
     # whole, beside each tip's): chosen on the development real sources, where leaving it
     # out lost 2 of 11 plausible cuboid grasps.
     # (The choice to snap weighs every anchor, whatever ``hand_anchor`` keeps after.)
-    fits = {snap: _fit(usable, snap, config) for snap in (False, True)}
+    fits = {snap: fit_rules(usable, snap, config) for snap in (False, True)}
     total = {s: sum(v for r in fits[s][1].values() for v in r.values()) for s in fits}
     snap = total[True] <= SNAP_TOLERANCE * total[False]
     if hand_anchor != "any":
-        fits[snap] = _fit(usable, snap, config, hand_anchor)
+        fits[snap] = fit_rules(usable, snap, config, hand_anchor)
     rules, spread = ({k: v for k, v in d.items() if k != TIPS} for d in fits[snap])
     return Anchors(rules, snap, config, spread, _direction(usable) if snap else None)
 
@@ -346,9 +346,11 @@ def _direction(usable: list) -> tuple[float, float, float, float] | None:
     return (float(g[0]), float(g[1]), float(side[0]), float(side[1]))
 
 
-def _fit(usable: list, snap: bool, config: AnchorConfig, hand_anchor: str = "any"):
+def fit_rules(usable: list, snap: bool, config: AnchorConfig, hand_anchor: str = "any"):
     """Per end effector and axis, the anchor with the smallest residual over the
-    demonstrations (rules) and that residual (m, rms); the hand frame's among the tips
+    demonstrations ``usable`` ((points, extent) pairs as ``learn_anchors`` keeps them: the
+    points with the tips' midpoint under ``TIPS``), grasp lines snapped onto the footprint
+    or not: (rules, residuals (m, rms)). The hand frame's anchor is among the tips
     alone where ``hand_anchor`` is 'tips', among the tips and the anchors that fit clearly
     better (``HAND_TIPS_TOLERANCE``) where it is 'prefer-tips'."""
     rows = []

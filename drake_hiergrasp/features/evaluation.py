@@ -81,10 +81,13 @@ class Evaluator:
         out = []
         for i in indices:
             r = self.record(i)
+            # A scene split into objects may leave none to choose (a failed case); a whole
+            # frame that cannot be segmented is a broken dataset, and ends the run.
+            caught = (LearningError, FrameError) if choose else LearningError
             try:
                 tracer = self._chosen_tracer(model, r) if choose else learner.tracer(r)
                 pred = predict(model, self.backbone, tracer=tracer)
-            except (LearningError, FrameError) as e:
+            except caught as e:
                 out.append({"record": r.record_id, "failed": str(e)})
                 continue
             err = {"record": r.record_id} | {
@@ -95,7 +98,7 @@ class Evaluator:
                 # The hand placed by the predicted tips and the demonstrations' mean hand
                 # placement (what the trials' ``hand_from_tips`` uses).
                 p_T, p_I = pred.points_C["thumb_tip"], pred.points_C["index_tip"]
-                R_CG = grasp_frame(p_T, p_I, learner.tracer(r).p.segmentation.up_C)
+                R_CG = grasp_frame(p_T, p_I, tracer.p.segmentation.up_C)
                 p_H = (p_T + p_I) / 2 + R_CG @ model.posture.p_GH
                 err[HAND_FROM_TIPS] = float(np.linalg.norm(p_H - r.p_CH))
             out.append(err)
