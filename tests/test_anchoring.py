@@ -229,3 +229,31 @@ def test_the_demonstrations_direction_picks_the_side():
     # Without the learned direction the nearest side to the voted line is the wrong one.
     wrong = anchor_grasp(voted, ext, dataclasses.replace(a, direction=None))
     assert np.linalg.norm(wrong.points_C["thumb_tip"] - truth["thumb_tip"]) > 0.02
+
+
+def test_the_hand_follows_its_tips_unless_the_object_places_it_clearly_better():
+    """``hand_anchor``: 'tips' anchors the hand frame to the tips' midpoint on every axis;
+    'any' to the best-fitting anchor; 'prefer-tips' (the default) to the tips unless an
+    anchor on the object's extent fits the demonstrations clearly better
+    (``HAND_TIPS_TOLERANCE``). Here the hand is 6 cm beyond the box's left face (9 cm from
+    its tips along the side: the tips fit it as well as the face does) and at 0.7 of the
+    box's height (only the extent's fraction of the top fits that)."""
+    from drake_hiergrasp.features.anchoring import HAND_TIPS_TOLERANCE
+
+    demos = _demos(BOXES)
+    fits = {m: learn_anchors(demos, hand_anchor=m) for m in ("tips", "any", "prefer-tips")}
+    assert all(r[0] == "tips" for r in fits["tips"].rules["hand_frame"].values())
+    for axis in ("grasp", "side", "up"):
+        best, tips = fits["any"].spread["hand_frame"][axis], fits["tips"].spread["hand_frame"][axis]
+        assert best <= tips + 1e-12
+        want = fits["any"] if best < HAND_TIPS_TOLERANCE * tips else fits["tips"]
+        assert fits["prefer-tips"].rules["hand_frame"][axis] == want.rules["hand_frame"][axis]
+    assert fits["prefer-tips"].rules["hand_frame"]["up"][0] == "fraction"
+    assert fits["prefer-tips"].rules["hand_frame"]["side"][0] == "tips"
+    # The tips' own rules and the snap do not depend on where the hand is anchored.
+    for m in ("tips", "any"):
+        assert fits[m].snap == fits["prefer-tips"].snap
+        for k in ("thumb_tip", "index_tip"):
+            assert fits[m].rules[k] == fits["prefer-tips"].rules[k]
+    with pytest.raises(ValueError, match="hand_anchor"):
+        learn_anchors(demos, hand_anchor="palm")
