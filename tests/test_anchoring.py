@@ -257,3 +257,14 @@ def test_the_hand_follows_its_tips_unless_the_object_places_it_clearly_better():
             assert fits[m].rules[k] == fits["prefer-tips"].rules[k]
     with pytest.raises(ValueError, match="hand_anchor"):
         learn_anchors(demos, hand_anchor="palm")
+
+
+def test_a_hand_that_follows_its_tips_goes_all_the_way_however_far_its_vote():
+    """The fade that leaves a far anchor alone (another object's extent) does not apply to
+    the tips, which are the grasp's own: a hand voted 25 cm off lands at its tips' offset."""
+    a = learn_anchors(_demos(BOXES), hand_anchor="tips")
+    ext, truth = box(0.10, 0.06, 0.12, 0.0)
+    assert 0.25 > 2 * a.config.hand_max_shift
+    voted = dict(truth, hand_frame=truth["hand_frame"] + np.array([0.0, 0.25, 0.0]))
+    out = anchor_grasp(voted, ext, a)
+    assert np.linalg.norm(out.points_C["hand_frame"] - truth["hand_frame"]) < 0.01

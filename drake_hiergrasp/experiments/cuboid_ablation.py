@@ -62,7 +62,7 @@ DESCRIPTION = {
     "paper": "the paper's method: gradient-weighted mean, 227 px crop, fire7/8/9",
     "anchor": "voted points moved onto the object's observed extent (features.anchoring)",
     "anchor_any": "as anchor, the hand frame anchored wherever fits the demonstrations best "
-    "(hand_anchor=any; before session 11), not on the tips",
+    "(hand_anchor=any), not on the tips",
     "peak": "feature at its smoothed gradient's maximum (locate_by=peak)",
     "top": "mean of the strongest 5 % of the gradient pixels (locate_by=top)",
     "top20": "mean of the strongest 20 % of the gradient pixels",

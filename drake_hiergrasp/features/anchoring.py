@@ -78,7 +78,8 @@ class AnchorConfig:
     (m); farther, the extent measured is less likely the grasped object's (clutter), and
     the move fades, to none at twice this distance."""
     hand_max_shift: float = 0.10
-    """The same for the hand frame (m)."""
+    """The same for the hand frame (m), except along an axis where it follows the tips:
+    they are the grasp's own, already anchored, so the hand goes all the way there."""
 
 
 @dataclass
@@ -433,6 +434,8 @@ def anchor_grasp(points: dict[str, np.ndarray], ext: _Extent | None, anchors: An
     def move(p: np.ndarray, rules: dict, n: str, limit: float) -> np.ndarray:
         tips = _coordinate((new["thumb_tip"] + new["index_tip"]) / 2, n, axes, ext)
         d = _target(rules[n], n, values, tips) - _coordinate(p, n, axes, ext)
+        if rules[n][0] == TIPS:  # the grasp's own (anchored) tips: always this object's
+            return d * axes[n]
         # An anchor farther than the limit is less and less likely this object's
         # (clutter): the move fades to nothing at twice the limit.
         return float(np.clip(2 - abs(d) / limit, 0, 1)) * d * axes[n]
