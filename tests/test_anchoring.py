@@ -166,51 +166,63 @@ def test_no_extent_or_no_line_leaves_the_vote_with_a_reason():
     assert learn_anchors([(truth, None), (truth, None)]) is None
 
 
-def test_anchors_survive_the_model_file(tmp_path):
-    """Saved and loaded with a model; a damaged anchors field is refused by name."""
-    import io
-    import json
-    import zipfile
-
-    from drake_hiergrasp.errors import ModelFileError
+def _model(config=None, anchors=None):
+    """A minimal cuboid model with the given feature config and anchors."""
     from drake_hiergrasp.features.model import EffectorModel, FeatureConfig, GraspModel
-    from drake_hiergrasp.features.model_io import load_model, save_model
 
     eff = {
         e: EffectorModel([(1, 2, 3)], np.zeros((1, 2, 3)), np.zeros(1))
         for e in ("hand_frame", "thumb_tip", "index_tip")
     }
-    a = learn_anchors(_demos(BOXES))
-    m = GraspModel(
+    return GraspModel(
         "hier-feat",
         "cuboid",
         "squeezenet1_1",
         ("fire7", "fire8", "fire9"),
-        FeatureConfig(),
+        config or FeatureConfig(),
         [1],
         {"1": [2], "1/2": [3]},
         eff,
-        anchors=a,
+        anchors=anchors,
     )
-    path = save_model(m, tmp_path / "m.npz")
+
+
+def _with_meta(path, out, change):
+    """A copy of the model file ``path`` at ``out`` with ``change(meta)`` applied to its
+    metadata (a damaged file, as a user's disk or editor could leave it)."""
+    import io
+    import json
+    import zipfile
+
+    with zipfile.ZipFile(path) as z:
+        members = {n: z.read(n) for n in z.namelist()}
+    meta = json.loads(np.load(io.BytesIO(members["meta.npy"])).item())
+    change(meta)
+    buf = io.BytesIO()
+    np.save(buf, np.array(json.dumps(meta)))
+    members["meta.npy"] = buf.getvalue()
+    with zipfile.ZipFile(out, "w", zipfile.ZIP_DEFLATED) as z:
+        for n, b in members.items():
+            z.writestr(n, b)
+    return out
+
+
+def test_anchors_survive_the_model_file(tmp_path):
+    """Saved and loaded with a model; a damaged anchors field is refused by name."""
+    from drake_hiergrasp.errors import ModelFileError
+    from drake_hiergrasp.features.model_io import load_model, save_model
+
+    a = learn_anchors(_demos(BOXES))
+    path = save_model(_model(anchors=a), tmp_path / "m.npz")
     back = load_model(path).anchors
     assert isinstance(back, Anchors) and back.snap == a.snap
     assert back.rules == {k: {n: tuple(r) for n, r in v.items()} for k, v in a.rules.items()}
     assert back.config == AnchorConfig()
 
-    with zipfile.ZipFile(path) as z:
-        members = {n: z.read(n) for n in z.namelist()}
-    meta_npy = members["meta.npy"]
-    text = np.load(io.BytesIO(meta_npy)).item()
-    meta = json.loads(text)
-    meta["anchors"]["rules"]["thumb_tip"]["side"] = ["corner", 0.01]
-    buf = io.BytesIO()
-    np.save(buf, np.array(json.dumps(meta)))
-    members["meta.npy"] = buf.getvalue()
-    bad = tmp_path / "bad.npz"
-    with zipfile.ZipFile(bad, "w", zipfile.ZIP_DEFLATED) as z:
-        for n, b in members.items():
-            z.writestr(n, b)
+    def damage(meta):
+        meta["anchors"]["rules"]["thumb_tip"]["side"] = ["corner", 0.01]
+
+    bad = _with_meta(path, tmp_path / "bad.npz", damage)
     with pytest.raises(ModelFileError, match=r"anchors\.rules\.thumb_tip\.side"):
         load_model(bad)
 
@@ -268,3 +280,22 @@ def test_a_hand_that_follows_its_tips_goes_all_the_way_however_far_its_vote():
     voted = dict(truth, hand_frame=truth["hand_frame"] + np.array([0.0, 0.25, 0.0]))
     out = anchor_grasp(voted, ext, a)
     assert np.linalg.norm(out.points_C["hand_frame"] - truth["hand_frame"]) < 0.01
+
+
+def test_the_hand_anchor_survives_the_model_file_and_a_bad_one_is_refused(tmp_path):
+    """``FeatureConfig.hand_anchor`` is saved with the model; a value that is not one of
+    ``HAND_ANCHORS`` is refused by name when the file is read."""
+    from drake_hiergrasp.errors import ModelFileError
+    from drake_hiergrasp.features.model import FeatureConfig
+    from drake_hiergrasp.features.model_io import load_model, save_model
+
+    anchors = learn_anchors(_demos(BOXES), hand_anchor="any")
+    m = _model(FeatureConfig(hand_anchor="any"), anchors)
+    path = save_model(m, tmp_path / "m.npz")
+    assert load_model(path).config.hand_anchor == "any"
+
+    def damage(meta):
+        meta["config"]["hand_anchor"] = "palm"
+
+    with pytest.raises(ModelFileError, match=r"hand_anchor"):
+        load_model(_with_meta(path, tmp_path / "bad.npz", damage))
