@@ -1,7 +1,7 @@
 """Grasp-trial speed: realtime factor of simulated trials and where a trial's time goes.
 
 Reproduce:  .venv/bin/python benchmarks/bench_trial.py [--steps 0.005] [--records 0 25]
-            [--models-dir data/models]
+            [--hand-contact hydroelastic point] [--models-dir data/models]
 (needs data/r2_grasps.h5 and data/models/{cylinder,cuboid}.npz: run
 experiments/grasp_trials.py once, or 'hiergrasp train')
 
@@ -19,6 +19,7 @@ the SAP solve, the PD actuators). The Python parts are timed by wrapping their f
 from __future__ import annotations
 
 import argparse
+import itertools
 import time
 from collections import defaultdict
 
@@ -29,6 +30,7 @@ from drake_hiergrasp.control import grasp_controller, gravity, sequencer
 from drake_hiergrasp.dataset.store import GraspDataset
 from drake_hiergrasp.features.model_io import load_model
 from drake_hiergrasp.perception.backbones import make_backbone
+from drake_hiergrasp.robot.r2 import HAND_CONTACTS
 from drake_hiergrasp.scene.objects import load_object_set
 from drake_hiergrasp.trials import TrialConfig, placed_object, run_trial
 
@@ -73,6 +75,13 @@ def main() -> None:
     p.add_argument("--models-dir", default="data/models")
     p.add_argument("--steps", type=float, nargs="+", default=[0.005])
     p.add_argument("--records", type=int, nargs="+", default=[0, 25], help="novel records")
+    p.add_argument(
+        "--hand-contact",
+        nargs="+",
+        default=list(HAND_CONTACTS),
+        choices=HAND_CONTACTS,
+        help="how the hand touches, to compare (TrialConfig.hand_contact)",
+    )
     args = p.parse_args()
     # Before any diagram is built: the systems bind these methods when they declare ports.
     _timed(sequencer.GraspSequencer, "step", "controller: sequencer step")
@@ -90,11 +99,12 @@ def main() -> None:
     for k in args.records:
         r = ds[novel[k]]
         model = load_model(f"{args.models_dir}/{r.object_type}.npz")
-        for dt in args.steps:
+        for dt, contact in itertools.product(args.steps, args.hand_contact):
             cfg = TrialConfig(
                 object_name=r.object_name,
                 pose=placed_object(specs[r.object_name], r.X_WO),
                 time_step=dt,
+                hand_contact=contact,
             )
             TIMERS.clear()
             CPU.clear()
@@ -103,16 +113,18 @@ def main() -> None:
             adv, adv_cpu = TIMERS.pop("AdvanceTo"), CPU.pop("AdvanceTo")
             inside = sum(v for k, v in TIMERS.items() if k.startswith(("controller", "gravity")))
             parts = dict(TIMERS) | {"Drake C++ plant step (the rest of AdvanceTo)": adv - inside}
-            rows.append((r.record_id, dt, res, sim / adv, sim / adv_cpu, parts, res.wall_time))
+            rows.append(
+                (r.record_id, dt, contact, res, sim / adv, sim / adv_cpu, parts, res.wall_time)
+            )
     print(
-        "| record | time step (s) | success | realtime factor (trial) | in AdvanceTo, wall "
+        "| record | time step (s) | hand contact | success | realtime factor (trial) | in AdvanceTo, wall "
         "| in AdvanceTo, CPU | where the trial's wall time goes |"
     )
-    print("|---|---|---|---|---|---|---|")
-    for rec, dt, res, rtf_sim, rtf_cpu, parts, wall in rows:
+    print("|---|---|---|---|---|---|---|---|")
+    for rec, dt, contact, res, rtf_sim, rtf_cpu, parts, wall in rows:
         split = ", ".join(f"{k} {100 * v / wall:.0f} %" for k, v in parts.items())
         print(
-            f"| {rec} | {dt} | {res.success} | {res.realtime_factor:.2f} | {rtf_sim:.2f} | "
+            f"| {rec} | {dt} | {contact} | {res.success} | {res.realtime_factor:.2f} | {rtf_sim:.2f} | "
             f"{rtf_cpu:.2f} | {wall:.1f} s: {split} |"
         )
 

@@ -11,7 +11,8 @@ a ``TrialLog``), then judges the log (``judge``, pure: success and the reason).
 Physics (``Scenario.plant_config``): a discrete MultibodyPlant with the SAP solver (needed by
 the hand's coupler constraints), 5 ms steps in trials (``TrialConfig.time_step``; scenes
 default to 2 ms), hydroelastic contact with a point-contact fallback; fingers and palm
-compliant at 1e6 Pa, objects 5e6 Pa, the table rigid; object masses 0.15-0.40 kg and
+compliant at 1e6 Pa (or point contact: ``TrialConfig.hand_contact``, about twice as fast),
+objects 5e6 Pa, the table rigid; object masses 0.15-0.40 kg and
 friction 0.8-0.9 (``models/objects/novel.yaml``), table 0.8; phalanges 20 g; PD actuators
 integrated implicitly by the plant.
 
@@ -53,11 +54,12 @@ from drake_hiergrasp.judging import (  # TrialResult and judge: callers import t
     judge,
 )
 from drake_hiergrasp.perception.backbones import Backbone
+from drake_hiergrasp.robot.r2 import HAND_CONTACTS
 from drake_hiergrasp.scene.build import Scene
 from drake_hiergrasp.scene.build import placed_object as placed_object  # callers import it here
 from drake_hiergrasp.scene.contacts import robot_contact
 from drake_hiergrasp.scene.objects import ObjectSpec, SceneError, load_object_set
-from drake_hiergrasp.scene.scenario import PlacedObject, Scenario, load_scenario
+from drake_hiergrasp.scene.scenario import CONTACT_MODELS, PlacedObject, Scenario, load_scenario
 from drake_hiergrasp.station import GraspStation, connect_by_name, make_grasp_station
 from drake_hiergrasp.visualization import draw_targets, save_recording
 
@@ -100,6 +102,15 @@ class TrialConfig:
     time_step: float | None = 0.005
     """The plant's time step for trials (s); None keeps the scenario's (2 ms). The grasps
     hold at both; 5 ms runs faster (``benchmarks/bench_trial.py`` compares them)."""
+    contact_model: str | None = None
+    """The plant's contact model for trials: 'point', 'hydroelastic' or
+    'hydroelastic_with_fallback'; None keeps the scenario's (hydroelastic with a point
+    fallback)."""
+    hand_contact: str | None = None
+    """How R2's hand touches (``R2Config.hand_contact``: 'hydroelastic' or 'point'); None
+    keeps the scenario's (hydroelastic). With 'point' (and the default contact model) the
+    object still rests on the table hydroelastically, and a trial runs about twice as
+    fast; ``benchmarks/bench_trial.py --hand-contact`` compares them."""
     oracle_targets: GraspTargets | None = None
     """For ``method="oracle"``: given targets (e.g. a demonstration's) take the grasp-point
     generator's place, to measure the controller and physics alone."""
@@ -107,14 +118,25 @@ class TrialConfig:
 
 def trial_scenario(config: TrialConfig) -> Scenario:
     """The scenario of a trial: ``config.scenario`` with the one object at its pose and the
-    trial's plant time step."""
+    trial's plant time step, contact model and hand contact."""
     base = load_scenario(config.scenario)
     pose = config.pose or PlacedObject(name=config.object_name)
     pose = dataclasses.replace(pose, name=config.object_name)
     scenario = dataclasses.replace(base, object_set=config.object_set, objects=[pose])
+    scenario.plant_config = copy.deepcopy(scenario.plant_config)
     if config.time_step is not None:
-        scenario.plant_config = copy.deepcopy(scenario.plant_config)
         scenario.plant_config.time_step = config.time_step
+    for name, choices in (("contact_model", CONTACT_MODELS), ("hand_contact", HAND_CONTACTS)):
+        value = getattr(config, name)
+        if value is not None and value not in choices:
+            raise ValueError(
+                f"TrialConfig.{name} is {value!r}; use one of {choices} (or None for the "
+                "scenario's)"
+            )
+    if config.contact_model is not None:
+        scenario.plant_config.contact_model = config.contact_model
+    if config.hand_contact is not None:
+        scenario.r2 = dataclasses.replace(scenario.r2, hand_contact=config.hand_contact)
     return scenario
 
 

@@ -6,6 +6,7 @@ import sys
 import numpy as np
 import pytest
 from pydrake.multibody.inverse_kinematics import InverseKinematics
+from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import JointActuatorIndex, RevoluteJoint
 from pydrake.solvers import Solve
 
@@ -123,10 +124,43 @@ def test_head_camera_looks_down_55_degrees(r2_plant, default_scenario):
 
 
 def test_neck_outside_limits_is_a_clear_error():
-    from pydrake.multibody.plant import MultibodyPlant
-
     with pytest.raises(ValueError, match="r2_neck_joint0 = 30.*outside its limits"):
         r2mod.add_r2(MultibodyPlant(0.0), r2mod.R2Config(neck_deg=[30.0, 0.0, 0.0]))
+
+
+def _hydroelastic_geometries(hand_contact: str) -> tuple[int, int]:
+    """(hydroelastic, all) collision geometries of R2 loaded with ``hand_contact``."""
+    from pydrake.geometry import Role, SceneGraph
+    from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlantConfig
+    from pydrake.systems.framework import DiagramBuilder
+
+    plant, scene_graph = AddMultibodyPlant(MultibodyPlantConfig(time_step=0.002), DiagramBuilder())
+    assert isinstance(scene_graph, SceneGraph)
+    r2mod.add_r2(plant, r2mod.R2Config(hand_contact=hand_contact))
+    plant.Finalize()
+    inspector = scene_graph.model_inspector()
+    ids = inspector.GetAllGeometryIds(Role.kProximity)
+    props = [inspector.GetProximityProperties(g) for g in ids]
+    hydro = sum(p.HasProperty("hydroelastic", "compliance_type") for p in props)
+    assert all(
+        p.HasProperty("material", "point_contact_stiffness")
+        or not p.HasProperty("hydroelastic", "compliance_type")
+        for p in props
+    )
+    return hydro, len(ids)
+
+
+def test_the_hand_touches_by_point_contact_when_asked():
+    hydro, n = _hydroelastic_geometries("hydroelastic")
+    assert hydro == 19 and n > hydro  # fingers and palm; the arm's links are point contact
+    assert _hydroelastic_geometries("point") == (0, n)
+    with pytest.raises(ValueError, match="r2.hand_contact is 'soft'; use one of"):
+        r2mod.add_r2(MultibodyPlant(0.0), r2mod.R2Config(hand_contact="soft"))
+    from drake_hiergrasp.scene.scenario import load_scenario
+
+    assert load_scenario("default", text="r2: {hand_contact: point}").r2.hand_contact == "point"
+    with pytest.raises(ValueError, match="r2.hand_contact is 'soft'"):
+        load_scenario("default", text="r2: {hand_contact: soft}")
 
 
 def test_left_hand_reaches_the_working_area(r2_plant, default_scenario):

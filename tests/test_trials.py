@@ -199,6 +199,44 @@ def test_controller_converges_on_a_reachable_target():
     assert ctrl.GetOutputPort("mode").Eval(cc)[0] == Mode.HAND
 
 
+def test_the_controller_outputs_follow_its_state():
+    """The outputs are cached on the sequencer's state: each read after an update gives the
+    new command, and between updates the same one."""
+    p_WH = np.array([0.45, 0.12, 0.90])
+    sim, _, ctrl = _controller_sim(GraspTargets(p_WH, p_WH + [0.1, 0.06, -0.03], p_WH))
+    ctx = sim.get_mutable_context()
+    cc = ctrl.GetMyContextFromRoot(ctx)
+    sim.Initialize()
+    port = ctrl.GetOutputPort("desired_state")
+    first = port.Eval(cc).copy()
+    np.testing.assert_array_equal(port.Eval(cc), first)
+    sim.AdvanceTo(0.25)
+    later = port.Eval(cc)
+    q_d = ctrl._sequencer_state(cc).q_d
+    assert np.abs(later - first).max() > 1e-3  # the arm is on its way
+    np.testing.assert_array_equal(later[:19], q_d[ctrl._act_order])
+    assert ctrl.GetOutputPort("mode").Eval(cc)[0] == Mode.ARM
+    assert ctrl.GetOutputPort("phi").Eval(cc)[0] == ctrl._sequencer_state(cc).phi
+
+
+def test_trials_take_their_own_contact_model_and_hand_contact():
+    from drake_hiergrasp.trials import TrialConfig, trial_scenario
+
+    assert trial_scenario(TrialConfig()).plant_config.contact_model == (
+        "hydroelastic_with_fallback"
+    )
+    hydro = trial_scenario(TrialConfig(contact_model="hydroelastic"))
+    assert hydro.plant_config.contact_model == "hydroelastic"
+    kept = trial_scenario(TrialConfig(contact_model=None))
+    assert kept.plant_config.contact_model == "hydroelastic_with_fallback"
+    with pytest.raises(ValueError, match="contact_model is 'soft'; use one of"):
+        trial_scenario(TrialConfig(contact_model="soft"))
+    assert trial_scenario(TrialConfig()).r2.hand_contact == "hydroelastic"
+    assert trial_scenario(TrialConfig(hand_contact="point")).r2.hand_contact == "point"
+    with pytest.raises(ValueError, match="hand_contact is 'soft'; use one of"):
+        trial_scenario(TrialConfig(hand_contact="soft"))
+
+
 def test_controller_fails_at_once_on_an_unreachable_target():
     p = np.array([1.5, 0.1, 0.9])  # beyond the table, out of the left arm's reach
     sim, _, ctrl = _controller_sim(GraspTargets(p, p, p))
@@ -225,9 +263,13 @@ def test_trial_refuses_a_model_of_another_type_and_a_missing_file(
 
 
 @pytest.mark.slow
-def test_end_to_end_trial_lifts_the_object(cylinder_records, cylinder_model, squeezenet, tmp_path):
+@pytest.mark.parametrize("hand_contact", ["hydroelastic", "point"])
+def test_end_to_end_trial_lifts_the_object(
+    cylinder_records, cylinder_model, squeezenet, tmp_path, hand_contact
+):
     """Render, perceive, trace, vote, pre-shape, close and lift: the object must rise 10 cm
-    and stay in the hand (a training object of the small dataset, at a demonstrated pose)."""
+    and stay in the hand (a training object of the small dataset, at a demonstrated pose),
+    whether the hand touches hydroelastically or by point contact."""
     from drake_hiergrasp.scene.objects import load_object_set
     from drake_hiergrasp.trials import TrialConfig, placed_object, run_trial
 
@@ -239,6 +281,7 @@ def test_end_to_end_trial_lifts_the_object(cylinder_records, cylinder_model, squ
         object_set="training",
         pose=placed_object(spec, r.X_WO),
         html=str(html),
+        hand_contact=hand_contact,
     )
     res = run_trial(cfg, cylinder_model, squeezenet)
     assert res.success, res.reason

@@ -101,9 +101,20 @@ class SequencedGraspController(LeafSystem):
         self._state_port = self.DeclareVectorInputPort(
             f"{plant.GetModelInstanceName(model)}.state", plant.num_multibody_states(model)
         )
-        self.DeclareVectorOutputPort("desired_state", BasicVector(2 * len(act)), self._calc_desired)
-        self.DeclareVectorOutputPort("mode", BasicVector(1), self._calc_mode)
-        self.DeclareVectorOutputPort("phi", BasicVector(1), self._calc_phi)
+        # The outputs read only the sequencer's state: cached until an update changes it.
+        on_state = {self.abstract_state_ticket(self._state)}
+        self.DeclareVectorOutputPort(
+            "desired_state",
+            BasicVector(2 * len(act)),
+            self._calc_desired,
+            prerequisites_of_calc=on_state,
+        )
+        self.DeclareVectorOutputPort(
+            "mode", BasicVector(1), self._calc_mode, prerequisites_of_calc=on_state
+        )
+        self.DeclareVectorOutputPort(
+            "phi", BasicVector(1), self._calc_phi, prerequisites_of_calc=on_state
+        )
         self._inspector = inspector
         self._robot_bodies = set(plant.GetBodyIndices(model))
         self._contact_port = None

@@ -131,6 +131,10 @@ def trial_job(state: dict, job: dict) -> dict:
         cfg.max_time = float(job["max_time"])
     if job.get("hand_from_tips") is not None:
         cfg.hand_from_tips = float(job["hand_from_tips"])
+    if job.get("contact_model"):
+        cfg.contact_model = str(job["contact_model"])
+    if job.get("hand_contact"):
+        cfg.hand_contact = str(job["hand_contact"])
     if job["method"] == "oracle":
         from drake_hiergrasp.dataset.store import GraspDataset
 
@@ -328,6 +332,9 @@ def jobs_from_dataset(
 def main(argv: list[str] | None = None, prog: str | None = None) -> int:
     """Runs Table III (or ``--oracle``, ``--validation``) with command-line arguments
     ``argv`` (default: the process's)."""
+    from drake_hiergrasp.robot.r2 import HAND_CONTACTS
+    from drake_hiergrasp.scene.scenario import CONTACT_MODELS
+
     argv = argv_or_sys(argv)
     p = parser(__doc__, prog)
     add_runner_options(p, workers=2)
@@ -349,6 +356,20 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
         help="hier-feat's arm target: 0 the conv-4 features' hand-frame vote (the design's), "
         "1 the hand placed from the predicted tips; between, a blend (default: "
         "TrialConfig's)",
+    )
+    p.add_argument(
+        "--contact-model",
+        choices=CONTACT_MODELS,
+        default=None,
+        help="the plant's contact model (default: the scenario's, hydroelastic with a "
+        "point fallback)",
+    )
+    p.add_argument(
+        "--hand-contact",
+        choices=HAND_CONTACTS,
+        default=None,
+        help="how R2's hand touches: 'point' runs about twice as fast (default: the "
+        "scenario's, hydroelastic)",
     )
     p.add_argument("--models-dir", type=Path, default=Path("data/models"))
     p.add_argument("--html-dir", type=Path, default=Path("results/grasp_trials"))
@@ -463,6 +484,8 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
     for j in jobs:
         j["max_time"] = args.max_time
         j["hand_from_tips"] = args.hand_from_tips
+        j["contact_model"] = args.contact_model
+        j["hand_contact"] = args.hand_contact
     model_files = {t: (args.models_dir / f"{t}.npz").read_bytes() for t in ("cylinder", "cuboid")}
     signature = {
         "experiment": stem,
@@ -471,6 +494,8 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
         "backbone": args.backbone,
         "max_time": args.max_time,
         "hand_from_tips": args.hand_from_tips,
+        "contact_model": args.contact_model,
+        "hand_contact": args.hand_contact,
     }
     t1 = time.perf_counter()
     results = run_trials(jobs, runner, model_files, args.backbone, signature)

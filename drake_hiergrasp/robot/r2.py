@@ -37,6 +37,11 @@ R2_URDF = MODELS_DIR / "r2" / "r2_left_arm_hand.urdf"
 
 NECK_JOINTS: tuple[str, ...] = ("r2_neck_joint0", "r2_neck_joint1", "r2_neck_joint2")
 
+HAND_CONTACTS: tuple[str, ...] = ("hydroelastic", "point")
+"""How the hand touches (``R2Config.hand_contact``)."""
+
+_HYDROELASTIC_TAGS = ("compliant_hydroelastic", "hydroelastic_modulus", "mesh_resolution_hint")
+
 
 ARM_READY_POSE = np.array([0.87, -1.4, -1.83, -2.44, 1.4, 0.0, 0.0])
 """R2's "Left Arm Ready Pose" (its SRDF), radians."""
@@ -56,6 +61,13 @@ class R2Config:
 
     hand_initial: list[float] = field(default_factory=lambda: [0.0] * 12)
     """Initial angles of the 12 actuated hand joints [rad], in ``HAND_JOINTS`` order."""
+
+    hand_contact: str = "hydroelastic"
+    """'hydroelastic': the fingers and palm are compliant hydroelastic (1e6 Pa), the
+    model's own. 'point': they touch by point contact (their 3e4 N/m stiffness, the same
+    friction), which simulates a grasp about twice as fast; on the development poses
+    hier-feat's outcomes were the same and the point-cloud baseline lost 4 of 50 marginal
+    grasps (``benchmarks/bench_trial.py``)."""
 
 
 @dataclass
@@ -82,7 +94,8 @@ def add_r2(plant: MultibodyPlant, config: R2Config | None = None) -> R2Handles:
     config = config or R2Config()
     if len(config.neck_deg) != 3:
         raise SceneError(f"r2.neck_deg must have 3 angles in degrees, got {config.neck_deg}")
-    (model,) = Parser(plant).AddModelsFromString(r2_urdf_text(config.neck_deg), "urdf")
+    text = r2_urdf_text(config.neck_deg, config.hand_contact)
+    (model,) = Parser(plant).AddModelsFromString(text, "urdf")
     return R2Handles(
         model=model,
         arm_joints=[plant.GetJointByName(n, model) for n in ARM_JOINTS],
@@ -90,15 +103,23 @@ def add_r2(plant: MultibodyPlant, config: R2Config | None = None) -> R2Handles:
     )
 
 
-def r2_urdf_text(neck_deg) -> str:
-    """The URDF with its neck joints turned into fixed joints at ``neck_deg``.
+def r2_urdf_text(neck_deg, hand_contact: str = "hydroelastic") -> str:
+    """The URDF with its neck joints turned into fixed joints at ``neck_deg`` and, with
+    ``hand_contact='point'``, the hand's hydroelastic properties removed.
 
     (Drake cannot remove joints from a plant with coupler constraints, so the weld is made
     in the file: a revolute joint at angle q is a fixed joint with origin X_PJ * Rz(q).)
     """
+    if hand_contact not in HAND_CONTACTS:
+        raise SceneError(f"r2.hand_contact is {hand_contact!r}; use one of {HAND_CONTACTS}")
     # Keep the "drake:" prefix: Drake's parser matches extension tags by that exact name.
     ET.register_namespace("drake", "http://drake.mit.edu")
     root = ET.fromstring(R2_URDF.read_text())
+    if hand_contact == "point":
+        for props in root.iter("{http://drake.mit.edu}proximity_properties"):
+            for tag in _HYDROELASTIC_TAGS:
+                for el in props.findall(f"{{http://drake.mit.edu}}{tag}"):
+                    props.remove(el)
     for name, deg in zip(NECK_JOINTS, neck_deg):
         joint = root.find(f"joint[@name='{name}']")
         limit = joint.find("limit")

@@ -19,7 +19,7 @@ from pydrake.systems.sensors import CameraConfig
 
 from drake_hiergrasp.errors import check_name, is_finite_number
 from drake_hiergrasp.paths import MODELS_DIR
-from drake_hiergrasp.robot.r2 import R2Config
+from drake_hiergrasp.robot.r2 import HAND_CONTACTS, R2Config
 from drake_hiergrasp.scene.objects import SceneError, _first_line
 
 UPRIGHT_AXES = ("+z", "-z", "+x", "-x", "+y", "-y")
@@ -293,3 +293,7 @@ def validate_scenario(s: Scenario, where: str = "scenario") -> None:
     _finite(list(s.r2.neck_deg), 3, f"{where}: r2.neck_deg", -360, 360)
     _finite(list(s.r2.arm_initial), len(s.r2.arm_initial), f"{where}: r2.arm_initial", -10, 10)
     _finite(list(s.r2.hand_initial), len(s.r2.hand_initial), f"{where}: r2.hand_initial", -10, 10)
+    if s.r2.hand_contact not in HAND_CONTACTS:
+        raise SceneError(
+            f"{where}: r2.hand_contact is {s.r2.hand_contact!r}; use one of {HAND_CONTACTS}"
+        )
