@@ -487,6 +487,13 @@ def evaluate(ctx: click.Context, what: str | None, args: tuple[str, ...]) -> Non
     help="A registered grasp generator (drake_hiergrasp.grasping): hier-feat, point-cloud, "
     "or one of yours.",
 )
+@click.option(
+    "--hand-contact",
+    type=click.Choice(["hydroelastic", "point"]),
+    default="hydroelastic",
+    show_default=True,
+    help="How R2's hand touches: 'point' simulates about twice as fast (R2Config.hand_contact).",
+)
 @out_option("trial")
 @force_option
 @click.option(
@@ -496,7 +503,9 @@ def evaluate(ctx: click.Context, what: str | None, args: tuple[str, ...]) -> Non
     help="Also serve live meshcat while the trial runs (localhost).",
 )
 @click.pass_context
-def trial(ctx, model_path, object_name, object_set, xy, yaw, method, out, force, live) -> None:
+def trial(
+    ctx, model_path, object_name, object_set, xy, yaw, method, hand_contact, out, force, live
+) -> None:
     """Simulate one grasp trial: perceive, pre-shape, close, lift; writes trial.json and a
     meshcat HTML recording you can play back in a browser. Exit code 0: the object was
     lifted and held; 1: the grasp failed (the reason is printed)."""
@@ -538,6 +547,7 @@ def trial(ctx, model_path, object_name, object_set, xy, yaw, method, out, force,
         method=method,
         meshcat=live,
         html=str(out / "trial.html"),
+        hand_contact=hand_contact,
     )
     res = run_trial(cfg, model)
     (out / "trial.json").write_text(json.dumps(res.as_dict(), indent=1) + "\n")

@@ -72,6 +72,8 @@ def test_trial_command_writes_json_and_html(small_models, tmp_path, capsys):
         "0.22",
         "--out",
         str(out),
+        "--hand-contact",
+        "point",
     ]
     rc = main(args)
     res = json.loads((out / "trial.json").read_text())
@@ -84,6 +86,8 @@ def test_trial_command_writes_json_and_html(small_models, tmp_path, capsys):
     assert main(args + ["--out", str(tmp_path / "t2")]) == 2
     err = capsys.readouterr().err
     assert "trained on cuboids" in err and len(err.strip().splitlines()) == 1
+    assert main(args + ["--hand-contact", "soft"]) == 2
+    assert "'soft' is not one of 'hydroelastic', 'point'" in capsys.readouterr().err
 
 
 @pytest.mark.slow
