@@ -489,10 +489,11 @@ def evaluate(ctx: click.Context, what: str | None, args: tuple[str, ...]) -> Non
 )
 @click.option(
     "--hand-contact",
-    type=click.Choice(["hydroelastic", "point"]),
-    default="hydroelastic",
+    type=click.Choice(["hydroelastic", "pinch", "point"]),
+    default="pinch",
     show_default=True,
-    help="How R2's hand touches: 'point' simulates about twice as fast (R2Config.hand_contact).",
+    help="How R2's hand touches (TrialConfig.hand_contact): 'pinch' keeps the thumb's and "
+    "index's last two phalanges hydroelastic, 'point' simulates fastest.",
 )
 @out_option("trial")
 @force_option

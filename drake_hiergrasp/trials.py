@@ -11,8 +11,8 @@ a ``TrialLog``), then judges the log (``judge``, pure: success and the reason).
 Physics (``Scenario.plant_config``): a discrete MultibodyPlant with the SAP solver (needed by
 the hand's coupler constraints), 5 ms steps in trials (``TrialConfig.time_step``; scenes
 default to 2 ms), hydroelastic contact with a point-contact fallback; fingers and palm
-compliant at 1e6 Pa (or point contact: ``TrialConfig.hand_contact``, about twice as fast),
-objects 5e6 Pa, the table rigid; object masses 0.15-0.40 kg and
+compliant at 1e6 Pa, in trials only the thumb's and the index's last two phalanges, the other
+links by point contact (``TrialConfig.hand_contact``), objects 5e6 Pa, the table rigid; object masses 0.15-0.40 kg and
 friction 0.8-0.9 (``models/objects/novel.yaml``), table 0.8; phalanges 20 g; PD actuators
 integrated implicitly by the plant.
 
@@ -106,11 +106,14 @@ class TrialConfig:
     """The plant's contact model for trials: 'point', 'hydroelastic' or
     'hydroelastic_with_fallback'; None keeps the scenario's (hydroelastic with a point
     fallback)."""
-    hand_contact: str | None = None
-    """How R2's hand touches (``R2Config.hand_contact``: 'hydroelastic' or 'point'); None
-    keeps the scenario's (hydroelastic). With 'point' (and the default contact model) the
-    object still rests on the table hydroelastically, and a trial runs about twice as
-    fast; ``benchmarks/bench_trial.py --hand-contact`` compares them."""
+    hand_contact: str | None = "pinch"
+    """How R2's hand touches (``R2Config.hand_contact``): 'pinch' (the default) keeps the
+    thumb's and the index's last two phalanges hydroelastic and lets the other links touch
+    by point contact; 'hydroelastic' the whole hand (the R2 model's own, None keeps the
+    scenario's); 'point' none of it. On the development poses 'pinch' gave the same 100
+    outcomes as 'hydroelastic' at about 1.25 times its speed, and 'point' about 1.6-2
+    times its speed with 4 of the point-cloud baseline's grasps lost
+    (``benchmarks/bench_trial.py`` compares them)."""
     oracle_targets: GraspTargets | None = None
     """For ``method="oracle"``: given targets (e.g. a demonstration's) take the grasp-point
     generator's place, to measure the controller and physics alone."""

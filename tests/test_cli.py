@@ -87,7 +87,7 @@ def test_trial_command_writes_json_and_html(small_models, tmp_path, capsys):
     err = capsys.readouterr().err
     assert "trained on cuboids" in err and len(err.strip().splitlines()) == 1
     assert main(args + ["--hand-contact", "soft"]) == 2
-    assert "'soft' is not one of 'hydroelastic', 'point'" in capsys.readouterr().err
+    assert "'soft' is not one of 'hydroelastic', 'pinch', 'point'" in capsys.readouterr().err
 
 
 @pytest.mark.slow

@@ -153,6 +153,7 @@ def _hydroelastic_geometries(hand_contact: str) -> tuple[int, int]:
 def test_the_hand_touches_by_point_contact_when_asked():
     hydro, n = _hydroelastic_geometries("hydroelastic")
     assert hydro == 19 and n > hydro  # fingers and palm; the arm's links are point contact
+    assert _hydroelastic_geometries("pinch") == (len(r2mod.PINCH_LINKS), n)
     assert _hydroelastic_geometries("point") == (0, n)
     with pytest.raises(ValueError, match="r2.hand_contact is 'soft'; use one of"):
         r2mod.add_r2(MultibodyPlant(0.0), r2mod.R2Config(hand_contact="soft"))

@@ -231,7 +231,7 @@ def test_trials_take_their_own_contact_model_and_hand_contact():
     assert kept.plant_config.contact_model == "hydroelastic_with_fallback"
     with pytest.raises(ValueError, match="contact_model is 'soft'; use one of"):
         trial_scenario(TrialConfig(contact_model="soft"))
-    assert trial_scenario(TrialConfig()).r2.hand_contact == "hydroelastic"
+    assert trial_scenario(TrialConfig()).r2.hand_contact == "pinch"
     assert trial_scenario(TrialConfig(hand_contact="point")).r2.hand_contact == "point"
     with pytest.raises(ValueError, match="hand_contact is 'soft'; use one of"):
         trial_scenario(TrialConfig(hand_contact="soft"))
@@ -263,7 +263,7 @@ def test_trial_refuses_a_model_of_another_type_and_a_missing_file(
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("hand_contact", ["hydroelastic", "point"])
+@pytest.mark.parametrize("hand_contact", ["hydroelastic", "pinch", "point"])
 def test_end_to_end_trial_lifts_the_object(
     cylinder_records, cylinder_model, squeezenet, tmp_path, hand_contact
 ):

@@ -368,8 +368,8 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
         "--hand-contact",
         choices=HAND_CONTACTS,
         default=None,
-        help="how R2's hand touches: 'point' runs about twice as fast (default: the "
-        "scenario's, hydroelastic)",
+        help="how R2's hand touches (default: TrialConfig's, 'pinch': the thumb's and the "
+        "index's last two phalanges hydroelastic, the rest point contact)",
     )
     p.add_argument("--models-dir", type=Path, default=Path("data/models"))
     p.add_argument("--html-dir", type=Path, default=Path("results/grasp_trials"))

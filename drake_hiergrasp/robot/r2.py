@@ -37,8 +37,17 @@ R2_URDF = MODELS_DIR / "r2" / "r2_left_arm_hand.urdf"
 
 NECK_JOINTS: tuple[str, ...] = ("r2_neck_joint0", "r2_neck_joint1", "r2_neck_joint2")
 
-HAND_CONTACTS: tuple[str, ...] = ("hydroelastic", "point")
+HAND_CONTACTS: tuple[str, ...] = ("hydroelastic", "pinch", "point")
 """How the hand touches (``R2Config.hand_contact``)."""
+
+PINCH_LINKS: tuple[str, ...] = (
+    "left_thumb_medial",
+    "left_thumb_distal",
+    "left_index_medial",
+    "left_index_distal",
+)
+"""The links that stay hydroelastic with ``hand_contact='pinch'``: the thumb's and the
+index's last two phalanges, which carry the grasp."""
 
 _HYDROELASTIC_TAGS = ("compliant_hydroelastic", "hydroelastic_modulus", "mesh_resolution_hint")
 
@@ -64,10 +73,12 @@ class R2Config:
 
     hand_contact: str = "hydroelastic"
     """'hydroelastic': the fingers and palm are compliant hydroelastic (1e6 Pa), the
-    model's own. 'point': they touch by point contact (their 3e4 N/m stiffness, the same
-    friction), which simulates a grasp about twice as fast; on the development poses
-    hier-feat's outcomes were the same and the point-cloud baseline lost 4 of 50 marginal
-    grasps (``benchmarks/bench_trial.py``)."""
+    model's own. 'pinch': only ``PINCH_LINKS`` (the thumb's and the index's last two
+    phalanges) stay hydroelastic, the other links touch by point contact (their 3e4 N/m
+    stiffness, the same friction). 'point': the whole hand by point contact. Where a trial's
+    time goes (``benchmarks/bench_trial.py``): compliant hand links against a compliant
+    object. On the 100 development trials (pose seed 4242) 'pinch' changed no outcome and
+    'point' 4 of the point-cloud baseline's marginal grasps."""
 
 
 @dataclass
@@ -104,8 +115,8 @@ def add_r2(plant: MultibodyPlant, config: R2Config | None = None) -> R2Handles:
 
 
 def r2_urdf_text(neck_deg, hand_contact: str = "hydroelastic") -> str:
-    """The URDF with its neck joints turned into fixed joints at ``neck_deg`` and, with
-    ``hand_contact='point'``, the hand's hydroelastic properties removed.
+    """The URDF with its neck joints turned into fixed joints at ``neck_deg`` and the hand's
+    hydroelastic properties removed as ``hand_contact`` says (``R2Config.hand_contact``).
 
     (Drake cannot remove joints from a plant with coupler constraints, so the weld is made
     in the file: a revolute joint at angle q is a fixed joint with origin X_PJ * Rz(q).)
@@ -115,11 +126,15 @@ def r2_urdf_text(neck_deg, hand_contact: str = "hydroelastic") -> str:
     # Keep the "drake:" prefix: Drake's parser matches extension tags by that exact name.
     ET.register_namespace("drake", "http://drake.mit.edu")
     root = ET.fromstring(R2_URDF.read_text())
-    if hand_contact == "point":
-        for props in root.iter("{http://drake.mit.edu}proximity_properties"):
-            for tag in _HYDROELASTIC_TAGS:
-                for el in props.findall(f"{{http://drake.mit.edu}}{tag}"):
-                    props.remove(el)
+    if hand_contact != "hydroelastic":
+        kept = PINCH_LINKS if hand_contact == "pinch" else ()
+        for link in root.iter("link"):
+            if link.get("name") in kept:
+                continue
+            for props in link.iter("{http://drake.mit.edu}proximity_properties"):
+                for tag in _HYDROELASTIC_TAGS:
+                    for el in props.findall(f"{{http://drake.mit.edu}}{tag}"):
+                        props.remove(el)
     for name, deg in zip(NECK_JOINTS, neck_deg):
         joint = root.find(f"joint[@name='{name}']")
         limit = joint.find("limit")
