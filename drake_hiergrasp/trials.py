@@ -110,10 +110,10 @@ class TrialConfig:
     """How R2's hand touches (``R2Config.hand_contact``): 'pinch' (the default) keeps the
     thumb's and the index's last two phalanges hydroelastic and lets the other links touch
     by point contact; 'hydroelastic' the whole hand (the R2 model's own, None keeps the
-    scenario's); 'point' none of it. On the development poses 'pinch' gave the same 100
-    outcomes as 'hydroelastic' at about 1.25 times its speed, and 'point' about 1.6-2
-    times its speed with 4 of the point-cloud baseline's grasps lost
-    (``benchmarks/bench_trial.py`` compares them)."""
+    scenario's); 'point' none of it. On the 100 development trials (pose seed 3131)
+    'pinch' gave the same outcomes as 'hydroelastic' at about 1.2 times its speed, and
+    'point' about 1.6 times its speed with 4 of the point-cloud baseline's grasps lost
+    (``benchmarks/bench_trial.py`` compares them one trial at a time)."""
     oracle_targets: GraspTargets | None = None
     """For ``method="oracle"``: given targets (e.g. a demonstration's) take the grasp-point
     generator's place, to measure the controller and physics alone."""

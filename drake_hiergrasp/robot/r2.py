@@ -77,8 +77,9 @@ class R2Config:
     phalanges) stay hydroelastic, the other links touch by point contact (their 3e4 N/m
     stiffness, the same friction). 'point': the whole hand by point contact. Where a trial's
     time goes (``benchmarks/bench_trial.py``): compliant hand links against a compliant
-    object. On the 100 development trials (pose seed 4242) 'pinch' changed no outcome and
-    'point' 4 of the point-cloud baseline's marginal grasps."""
+    object. On the 100 development trials (pose seed 3131, ``experiments/grasp_trials.py
+    --development``) 'pinch' changed no outcome and 'point' 4 of the point-cloud baseline's
+    marginal grasps."""
 
 
 @dataclass
