@@ -1,7 +1,7 @@
 """Grasp-trial speed: realtime factor of simulated trials and where a trial's time goes.
 
 Reproduce:  .venv/bin/python benchmarks/bench_trial.py [--steps 0.005] [--records 0 25]
-            [--hand-contact hydroelastic point] [--models-dir data/models]
+            [--hand-contact hydroelastic pinch point] [--models-dir data/models]
 (needs data/r2_grasps.h5 and data/models/{cylinder,cuboid}.npz: run
 experiments/grasp_trials.py once, or 'hiergrasp train')
 
