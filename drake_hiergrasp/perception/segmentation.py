@@ -172,16 +172,26 @@ class Segmentation:
     (one entry, the target, when a target was given)."""
     dilation: int = 5
     """The radius (pixels) ``mask`` was dilated by from ``raw_mask``."""
+    others: bool = False
+    """Whether the frame holds object regions besides ``objects`` (``with_object`` picked
+    one of several); a target's segmentation does not look for others."""
 
     @property
     def up_C(self) -> np.ndarray:
         return self.plane_C[:3]
 
+    @property
+    def one_object(self) -> bool:
+        """Whether the object regions are known to be one object's: the frame's only
+        region, or the one a target named."""
+        return len(self.objects) == 1 and not self.others
+
     def with_object(self, k: int) -> Segmentation:
         """The same plane with only object ``k`` in the mask."""
         raw = self.objects[k]
         r = self.dilation
-        return Segmentation(_dilate(raw, r), raw, self.plane_C, self.height, [raw], r)
+        others = self.others or len(self.objects) > 1
+        return Segmentation(_dilate(raw, r), raw, self.plane_C, self.height, [raw], r, others)
 
 
 def _scale(frame: RgbdFrame, config: SegmentationConfig) -> float:
