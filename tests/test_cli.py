@@ -90,6 +90,17 @@ def test_trial_command_writes_json_and_html(small_models, tmp_path, capsys):
     assert "'soft' is not one of 'hydroelastic', 'pinch', 'point'" in capsys.readouterr().err
 
 
+def test_the_trial_command_offers_every_hand_mode():
+    """The CLI spells the hand modes out (it does not import Drake to start); they must be
+    the R2 model's."""
+    from drake_hiergrasp.cli import trial
+    from drake_hiergrasp.robot.r2 import HAND_CONTACTS
+
+    option = next(p for p in trial.params if p.name == "hand_contact")
+    assert tuple(option.type.choices) == HAND_CONTACTS
+    assert option.default in HAND_CONTACTS
+
+
 @pytest.mark.slow
 def test_figures_command(small_dataset, small_models, tmp_path, capsys):
     models = small_models["cylinder"].parent

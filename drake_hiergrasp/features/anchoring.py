@@ -246,24 +246,35 @@ def _table_basis(up: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return a, np.cross(up, a)
 
 
-def face_direction(xy: np.ndarray, strip: float = 0.006, step_deg: float = 0.5):
+def face_direction(
+    xy: np.ndarray, strip: float = 0.006, step_deg: float = 0.5, max_points: int = 2000
+):
     """(angle, share) of the densest straight strip of footprint points ``xy`` (N, 2; m):
     the direction (rad, of the table-plane coordinates) of the ``strip``-wide band that
-    holds the largest share of the points, over directions ``step_deg`` apart. A vertical
-    face projects onto the table as such a band, its points at every height in it; a top
-    face or a curved side spreads out. None for fewer than 3 points."""
+    holds the largest share of the points, to ``step_deg`` (searched every 4 steps, then
+    refined round the best), on at most ``max_points`` of them (an even subsample). A
+    vertical face projects onto the table as such a band, its points at every height in it;
+    a top face or a curved side spreads out. None for fewer than 3 points."""
     if len(xy) < 3:
         return None
-    th = np.radians(np.arange(0.0, 180.0, step_deg))
-    d = xy @ np.stack([np.cos(th), np.sin(th)], 0)  # (N, directions): along each normal
+    if len(xy) > max_points:
+        xy = xy[np.linspace(0, len(xy) - 1, max_points).astype(int)]
     cell = strip / 2  # a band is two cells: a face is not split by where the cells fall
-    bins = np.floor((d - d.min(0)) / cell).astype(np.int64)
-    nb = int(bins.max()) + 2
-    counts = np.bincount((bins + nb * np.arange(len(th))).ravel(), minlength=nb * len(th))
-    counts = counts.reshape(len(th), nb)
-    band = (counts[:, :-1] + counts[:, 1:]).max(1)
-    k = int(np.argmax(band))
-    return float(th[k] + np.pi / 2), float(band[k] / len(xy))
+
+    def shares(th: np.ndarray) -> np.ndarray:
+        d = xy @ np.stack([np.cos(th), np.sin(th)], 0)  # (N, directions): along each normal
+        bins = np.floor((d - d.min(0)) / cell).astype(np.int64)
+        nb = int(bins.max()) + 2
+        counts = np.bincount((bins + nb * np.arange(len(th))).ravel(), minlength=nb * len(th))
+        counts = counts.reshape(len(th), nb)
+        return (counts[:, :-1] + counts[:, 1:]).max(1) / len(xy)
+
+    coarse = np.radians(np.arange(0.0, 180.0, 4 * step_deg))
+    best = coarse[int(np.argmax(shares(coarse)))]
+    fine = best + np.radians(step_deg * np.arange(-3, 4))
+    s = shares(fine)
+    k = int(np.argmax(s))
+    return float(fine[k] + np.pi / 2), float(s[k])
 
 
 def view_frame(ext: _Extent) -> tuple[np.ndarray, np.ndarray]:
