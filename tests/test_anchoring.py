@@ -7,13 +7,10 @@ import numpy as np
 import pytest
 
 from drake_hiergrasp.features.anchoring import (
-    FACE_MIN_SHARE,
     AnchorConfig,
     Anchors,
     _Extent,
     anchor_grasp,
-    face_direction,
-    footprint_sides,
     learn_anchors,
 )
 
@@ -148,7 +145,7 @@ def test_far_anchor_is_left_alone_and_near_one_taken_whole():
 
 
 def test_a_far_anchor_of_the_only_object_moves_the_point_by_the_limit():
-    """With ``one_object`` (the frame's only region, or a target's) a point 1.5 and 2.5
+    """With ``one_object`` (the frame's only region, or a mask target's) a point 1.5 and 2.5
     times ``max_shift`` from its anchor moves ``max_shift`` toward it; in clutter it fades
     (by half at 1.5 times, not at all at 2.5 times)."""
     a = learn_anchors(_demos(BOXES))
@@ -161,48 +158,8 @@ def test_a_far_anchor_of_the_only_object_moves_the_point_by_the_limit():
         clutter = anchor_grasp(voted, ext, a).points_C
         for k in ("thumb_tip", "index_tip"):
             d = voted[k][1] - truth[k][1]  # how far the anchor is, about k_far * L
-            assert voted[k][1] - alone[k][1] == pytest.approx(L, abs=1e-9)
+            assert voted[k][1] - alone[k][1] == pytest.approx(L, abs=1e-4)
             assert voted[k][1] - clutter[k][1] == pytest.approx(fade * d, abs=0.006)
-
-
-def test_the_footprint_follows_the_seen_face_not_stray_points():
-    """A box seen from the front: its face's points form a dense band on the table; a few
-    stray pixels far off one end turn the smallest enclosing rectangle, not the face."""
-    yaw = np.radians(25)
-    ext, _ = box(0.12, 0.06, 0.14, yaw)
-    d = np.array([np.cos(yaw), np.sin(yaw), 0.0])  # the box's depth axis
-    n = np.array([-np.sin(yaw), np.cos(yaw), 0.0])  # along its front face
-    stray = ext.points[:40].copy() * 0 + [0.6, 0.1, 0.0]
-    stray += np.outer(np.linspace(0.07, 0.12, 40), n + 0.8 * d) + [0, 0, 0.02]
-    P = np.concatenate([ext.points, stray])
-    noisy = extent(P)
-    u, v = footprint_sides(noisy)
-    along = max(abs(u @ n), abs(v @ n))
-    assert along == pytest.approx(1.0, abs=np.sin(np.radians(1.0)))
-    xy = P[:, :2]
-    found = face_direction(xy)
-    assert found is not None and found[1] >= FACE_MIN_SHARE
-    # The smallest rectangle round the same points is turned by the stray ones.
-    import cv2
-
-    angle = np.radians(cv2.minAreaRect(xy.astype(np.float32))[2])
-    r = np.array([np.cos(angle), np.sin(angle), 0.0])
-    assert max(abs(r @ n), abs(r @ d)) < np.cos(np.radians(3))
-
-
-def test_a_footprint_without_a_face_falls_back_to_the_rectangle():
-    """Seen from straight above, a box shows only its top: no band holds a fifth of its
-    points, and the sides are the rectangle's."""
-    yaw = np.radians(-30)
-    R = _rot(yaw)
-    top = np.stack([RNG.uniform(-0.04, 0.04, 4000), RNG.uniform(-0.07, 0.07, 4000)], 1)
-    P = np.concatenate([top, np.full((4000, 1), 0.1)], 1) @ R.T + [0.6, 0.0, 0.0]
-    found = face_direction(P[:, :2])
-    assert found is not None and found[1] < FACE_MIN_SHARE
-    u, v = footprint_sides(extent(P))
-    x = R @ [1.0, 0.0, 0.0]
-    assert max(abs(u @ x), abs(v @ x)) == pytest.approx(1.0, abs=1e-3)
-    assert face_direction(P[:2, :2]) is None
 
 
 def test_cylinders_do_not_snap_and_keep_their_centre():

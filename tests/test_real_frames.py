@@ -80,11 +80,15 @@ def test_the_support_plane_in_clutter_and_at_half_resolution(root):
     # Objects cut by the image border are kept: M2T2's frames show objects at the edges.
     assert len(a.objects) >= 4
     # Which segmentations are known to be one object's (the anchoring's fade is for
-    # the others): a target's, not the whole scene, nor one region picked from it.
+    # the others): a mask target's; not the whole scene, one region picked from it, nor
+    # what stands in a box (it can take in a neighbour).
     assert not a.one_object and not a.with_object(0).one_object
     mask = a.objects[0]
     named = segment_object(f, target=Target(mask=mask))
     assert named.one_object and named.with_object(0).one_object
+    rows, cols = np.nonzero(mask)
+    box = (cols.min(), rows.min(), cols.max() + 1, rows.max() + 1)
+    assert not segment_object(f, target=Target(roi=box)).one_object
 
 
 def test_a_target_pixel_box_and_mask_name_the_same_object(root, targets):
@@ -157,38 +161,6 @@ def test_predict_with_a_target_and_two_models(root, small_models, tmp_path, caps
     assert rc == 2 and "expected 2 comma-separated numbers" in text
     rc, text = _predict(base + ["--at", "5,5", "--out", str(tmp_path / "bad2")], capsys)
     assert rc == 2 and "no object at pixel" in text
-
-
-def test_a_box_footprint_keeps_its_sides_at_half_resolution(root, targets):
-    """The sides a box grasp snaps to, at 1280x720 and at 640x360: within 3 deg on the
-    m2t2_real boxes whose smallest enclosing rectangle turned by 30-50 deg (the granola
-    bar box of frame 03, the fruit snacks box of frame 02)."""
-    from drake_hiergrasp.features.anchoring import AnchorConfig, object_extent
-    from drake_hiergrasp.features.plausibility import object_points
-    from drake_hiergrasp.perception.masked_cnn import working_frame
-
-    names = {("03", "granola bar box"), ("02", "fruit snacks box")}
-    boxes = [t for t in targets if t.source == "m2t2_real" and (t.frame, t.name) in names]
-    assert len(boxes) == 2
-    for t in boxes:
-        full = read_real_frame(root / t.source / t.frame)
-        angles = []
-        for f, mask in (
-            (working_frame(full, 640)[0], None),
-            (downscale(full), t.mask[1::2, 1::2]),
-        ):
-            target = (
-                Target(mask=mask)
-                if mask is not None
-                else Target(mask=t.mask).scaled(0.5, f.depth.shape)
-            )
-            seg = segment_object(f, target=target)
-            near = object_points(f.depth, f.K, seg.objects[0]).mean(0)
-            ext = object_extent(f.depth, f.K, seg.objects, seg.plane_C, near, AnchorConfig())
-            u, _ = ext.sides
-            angles.append(np.degrees(np.arctan2(u[1], u[0])))
-        turn = abs((angles[0] - angles[1] + 45) % 90 - 45)
-        assert turn < 3.0, (t.name, angles)
 
 
 def test_working_frame_keeps_the_geometry():

@@ -17,8 +17,7 @@ point is moved along each axis to that anchor plus that offset, by at most
 ``AnchorConfig.max_shift``; where the frame holds other objects, an anchor farther away is
 likely another object's, and the move fades to none at twice that. Where turning the
 demonstrations' grasp lines onto the nearest side of the object's footprint made their
-offsets more consistent (boxes), the voted line is first turned onto the nearest side too
-(the footprint's sides follow its densest seen face, ``footprint_sides``).
+offsets more consistent (boxes), the voted line is first turned onto the nearest side too.
 
 Everything is in the camera frame C (m).
 """
@@ -51,10 +50,6 @@ does not carry over to a box of another height). Measured on the development ren
 folds: boxes 0.85-1.0 on every axis (the table under the hand fitted 0.85 of the tips
 with the flat bandage box left out, and then missed it by 3.5 cm), cylinders 0.4-0.55
 along the grasp and side axes (the hand wraps the cylinder: its far side places it)."""
-FACE_MIN_SHARE = 0.2
-"""``footprint_sides`` follows the densest seen face when it holds at least this share of the
-object's points (a fifth: on the development real frames the boxes' faces held 0.33-0.66,
-on the development renders 0.13-1.0, where face and rectangle agree)."""
 PRIOR_AGREEMENT = 0.9
 """``Anchors.direction`` is kept when it picks this share of the demonstrations' own
 footprint sides."""
@@ -80,9 +75,9 @@ class AnchorConfig:
     """Fewer object points than this: the grasp is left as voted."""
     max_shift: float = 0.04
     """A tip is moved all the way to its anchor along an axis when that is at most this far
-    (m); farther, by this much toward it when the perception saw one object (a target, or
-    a scene of one), else (clutter: the extent measured is less likely the grasped
-    object's) by less, to none at twice this distance."""
+    (m); farther, by this much toward it when the perception saw one object (a scene of
+    one, or a mask target's), else (clutter: the extent measured is less likely the
+    grasped object's) by less, to none at twice this distance."""
     hand_max_shift: float = 0.10
     """The same for the hand frame (m), except along an axis where it follows the tips:
     they are the grasp's own, already anchored, so the hand goes all the way there."""
@@ -217,64 +212,26 @@ def grasp_axes(points: dict[str, np.ndarray], up: np.ndarray):
 
 
 def footprint_sides(ext: _Extent) -> tuple[np.ndarray, np.ndarray]:
-    """The two horizontal directions of the sides of the object's footprint: along its
-    densest seen face (``face_direction``) where one holds at least ``FACE_MIN_SHARE`` of
-    its points, else along the sides of the points' smallest enclosing rectangle on the
-    table.
+    """The two horizontal directions of the sides of the object's footprint (its points'
+    smallest enclosing rectangle on the table).
 
-    A single view sees a box's top and one or two of its sides, so its footprint is an L or
-    a wedge, not a rectangle: the smallest rectangle round it, measured from the extreme
-    points, turned with a few stray depth pixels (on the m2t2_real frames it turned five of
-    nine boxes by 10-45 deg between 1280x720 and 640x360, against 0.5-2 deg for the densest
-    face). On the development renders the two agree within 3 deg on every box."""
+    Measured from the extreme points, so a few stray depth pixels can turn it: on the
+    half-resolution m2t2_real frames it turned three boxes' sides by 30-40 deg. The
+    rectangle of least area between the points' 2 % quantiles (commit 6bc2324) kept those
+    sides and halved the resolution shift's median on the development sources, but the
+    held-out sources' plausible cuboid grasps fell from 84 % to 78 %: not kept. The
+    direction of the densest straight band of footprint points (a seen face; session 13)
+    kept the sides within 2 deg at both resolutions, but the held-out boxes marked by a
+    box in clutter (osd_uoais) fell from 14 to 12 of 19: not kept either."""
     up = ext.up
-    a, b = _table_basis(up)
-    xy = np.stack([ext.points @ a, ext.points @ b], 1)
-    found = face_direction(xy)
-    if found is not None and found[1] >= FACE_MIN_SHARE:
-        angle = found[0]
-    else:
-        angle = np.radians(cv2.minAreaRect(xy.astype(np.float32))[2])
-    u = np.cos(angle) * a + np.sin(angle) * b
-    return u, np.cross(up, u)
-
-
-def _table_basis(up: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     a = _unit(np.cross(up, [1.0, 0.0, 0.0]))
     if a is None:
         a = _unit(np.cross(up, [0.0, 1.0, 0.0]))
-    return a, np.cross(up, a)
-
-
-def face_direction(
-    xy: np.ndarray, strip: float = 0.006, step_deg: float = 0.5, max_points: int = 2000
-):
-    """(angle, share) of the densest straight strip of footprint points ``xy`` (N, 2; m):
-    the direction (rad, of the table-plane coordinates) of the ``strip``-wide band that
-    holds the largest share of the points, to ``step_deg`` (searched every 4 steps, then
-    refined round the best), on at most ``max_points`` of them (an even subsample). A
-    vertical face projects onto the table as such a band, its points at every height in it;
-    a top face or a curved side spreads out. None for fewer than 3 points."""
-    if len(xy) < 3:
-        return None
-    if len(xy) > max_points:
-        xy = xy[np.linspace(0, len(xy) - 1, max_points).astype(int)]
-    cell = strip / 2  # a band is two cells: a face is not split by where the cells fall
-
-    def shares(th: np.ndarray) -> np.ndarray:
-        d = xy @ np.stack([np.cos(th), np.sin(th)], 0)  # (N, directions): along each normal
-        bins = np.floor((d - d.min(0)) / cell).astype(np.int64)
-        nb = int(bins.max()) + 2
-        counts = np.bincount((bins + nb * np.arange(len(th))).ravel(), minlength=nb * len(th))
-        counts = counts.reshape(len(th), nb)
-        return (counts[:, :-1] + counts[:, 1:]).max(1) / len(xy)
-
-    coarse = np.radians(np.arange(0.0, 180.0, 4 * step_deg))
-    best = coarse[int(np.argmax(shares(coarse)))]
-    fine = best + np.radians(step_deg * np.arange(-3, 4))
-    s = shares(fine)
-    k = int(np.argmax(s))
-    return float(fine[k] + np.pi / 2), float(s[k])
+    b = np.cross(up, a)
+    xy = np.stack([ext.points @ a, ext.points @ b], 1).astype(np.float32)
+    angle = np.radians(cv2.minAreaRect(xy)[2])
+    u = np.cos(angle) * a + np.sin(angle) * b
+    return u, np.cross(up, u)
 
 
 def view_frame(ext: _Extent) -> tuple[np.ndarray, np.ndarray]:
@@ -457,7 +414,7 @@ def anchor_grasp(
     """Moves the voted ``points`` onto the object's extent ``ext`` as ``anchors`` say
     (see the module docstring); leaves them as voted, with the reason, when the object
     has too few points or the grasp has no axes. ``one_object``: ``ext`` is known to be
-    the grasped object's (the frame's only object region, or a target's), so an anchor
+    the grasped object's (the frame's only object region, or a mask target's), so an anchor
     farther than the limit moves a point by the limit toward it; otherwise the move fades
     (clutter).
 

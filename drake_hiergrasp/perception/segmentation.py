@@ -173,8 +173,10 @@ class Segmentation:
     dilation: int = 5
     """The radius (pixels) ``mask`` was dilated by from ``raw_mask``."""
     others: bool = False
-    """Whether the frame holds object regions besides ``objects`` (``with_object`` picked
-    one of several); a target's segmentation does not look for others."""
+    """Whether other objects may share ``objects``' pixels or the frame: ``with_object``
+    picked one of several regions, or a box or pixel target named the region (what stands
+    above the table in a box, or connected to a pixel, can take in a neighbour). False for
+    the frame's only region and for a mask target's."""
 
     @property
     def up_C(self) -> np.ndarray:
@@ -183,7 +185,7 @@ class Segmentation:
     @property
     def one_object(self) -> bool:
         """Whether the object regions are known to be one object's: the frame's only
-        region, or the one a target named."""
+        region, or a mask target's."""
         return len(self.objects) == 1 and not self.others
 
     def with_object(self, k: int) -> Segmentation:
@@ -488,4 +490,5 @@ def segment_object(
         height=view.height,
         objects=objects,
         dilation=dilation,
+        others=target is not None and target.mask is None,
     )
