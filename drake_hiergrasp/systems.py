@@ -27,6 +27,7 @@ from pydrake.systems.framework import LeafSystem
 from pydrake.systems.sensors import CameraInfo, ImageDepth32F, ImageRgba8U
 
 from drake_hiergrasp.control.grasp_controller import GraspTargets
+from drake_hiergrasp.control.sequencer import Obstacle
 from drake_hiergrasp.errors import FrameError, LearningError
 from drake_hiergrasp.features.anchoring import anchor_perceived
 from drake_hiergrasp.features.model import GraspModel, Vote, grasp_frame
@@ -169,6 +170,16 @@ def object_points_W(p: Perception) -> np.ndarray:
     return f.X_WC.multiply(p_C.T).T
 
 
+def object_obstacle(p: Perception, *tips_W: np.ndarray) -> Obstacle | None:
+    """The perceived object as the guarded descent sees it (``Obstacle``): its observed
+    points with the grasp's tip targets, which lie on its far sides where the camera sees
+    no surface."""
+    pts = object_points_W(p)
+    if tips_W:
+        pts = np.concatenate([pts, np.asarray(tips_W, float).reshape(-1, 3)])
+    return Obstacle.around(pts)
+
+
 class HierarchicalFeatureLocator(LeafSystem):
     """Traces a trained model's hierarchical features on the perceived frame.
 
@@ -237,16 +248,18 @@ class GraspPointGenerator(LeafSystem):
             # As ``predict`` does: the vote moved onto the object's observed extent.
             points = anchor_perceived(points, feats.perception, self.model.anchors).points_C
         X = feats.X_WC
-        output.set_value(
-            targets_with_posture(
-                self.model,
-                X.multiply(points["hand_frame"]),
-                X.multiply(points["thumb_tip"]),
-                X.multiply(points["index_tip"]),
-                "hier-feat",
-                self.hand_from_tips,
-            )
+        p_WT, p_WI = X.multiply(points["thumb_tip"]), X.multiply(points["index_tip"])
+        targets = targets_with_posture(
+            self.model,
+            X.multiply(points["hand_frame"]),
+            p_WT,
+            p_WI,
+            "hier-feat",
+            self.hand_from_tips,
         )
+        if feats.perception is not None:
+            targets.obstacle = object_obstacle(feats.perception, p_WT, p_WI)
+        output.set_value(targets)
 
 
 def targets_with_posture(
@@ -316,13 +329,15 @@ class PointCloudGraspGenerator(LeafSystem):
         R_WH = R_WG @ R_HG.T
         center_H = (T_H + I_H) / 2
         p_WH = c - R_WH @ center_H
+        p_WT, p_WI = p_WH + R_WH @ T_H, p_WH + R_WH @ I_H
         output.set_value(
             GraspTargets(
                 p_WH,
-                p_WH + R_WH @ T_H,
-                p_WH + R_WH @ I_H,
+                p_WT,
+                p_WI,
                 R_WH,
                 np.asarray(self.model.posture.q_hand, float),
                 source="point-cloud",
+                obstacle=object_obstacle(out.perception, p_WT, p_WI),
             )
         )

@@ -20,7 +20,9 @@ from drake_hiergrasp.control.sequencer import (
     GraspSequencer,
     GraspTargets,
     Mode,
+    Obstacle,
     SequencerState,
+    convex_hull,
 )
 
 P_HP = np.array([0.07, 0.0, -0.01])
@@ -255,6 +257,7 @@ def test_a_copied_state_is_equal_and_independent():
         lift_goal=np.full(3, 2.0),
         targets=_targets(),
         status="why",
+        retreat=0.03,
     )
     c = copy.deepcopy(s)
     for f in dataclasses.fields(s):
@@ -267,3 +270,49 @@ def test_a_copied_state_is_equal_and_independent():
             assert a is not b and a.p_WT is not b.p_WT
         else:
             assert a == b, f.name
+
+
+def test_an_obstacle_is_the_convex_prism_of_its_points():
+    rng = np.random.default_rng(0)
+    inside = rng.uniform([0.51, 0.19, 0.8], [0.55, 0.25, 0.99], (50, 3))
+    corners = np.array([[0.5, 0.18, 0.9], [0.56, 0.18, 0.9], [0.56, 0.26, 1.0], [0.5, 0.26, 0.9]])
+    edge = np.array([[0.53, 0.18, 0.85]])  # on the hull's edge: not a corner
+    ob = Obstacle.around(np.concatenate([inside, corners, edge]), top_quantile=1.0)
+    np.testing.assert_allclose(ob.footprint, [[0.5, 0.18], [0.56, 0.18], [0.56, 0.26], [0.5, 0.26]])
+    assert ob.top == 1.0
+    assert ob.clearance(np.array([0.53, 0.22, 0.95])) == pytest.approx(-0.03)  # inside
+    assert ob.clearance(np.array([0.47, 0.22, 0.95])) == pytest.approx(0.03)  # beside it
+    assert ob.clearance(np.array([0.53, 0.22, 1.02])) == pytest.approx(0.02)  # above it
+    assert Obstacle.around(np.array([[0, 0, 1.0], [1, 1, 1], [2, 2, 1]])) is None  # a line
+    assert Obstacle.around(np.full((2, 3), np.nan)) is None
+    assert len(convex_hull(rng.uniform(0, 1, (200, 2)))) < 200
+
+
+def _descent(clearance: float):
+    """The arm phase's way down (stage 1) onto targets whose thumb passes over a box: the
+    thumb's least clearance on the way down, and how far the pre-grasp point moved back."""
+    cfg = ControllerConfig()
+    cfg.arm = dataclasses.replace(cfg.arm, clearance=clearance)
+    seq, kin = _sequencer(cfg)
+    s = seq.initial_state()
+    targets = _targets()
+    # The thumb comes down 8 cm behind its target (x 0.52): a box under it, 5 cm high.
+    targets.obstacle = Obstacle(
+        np.array([[0.5, 0.18], [0.56, 0.18], [0.56, 0.26], [0.5, 0.26]]), 1.0
+    )
+    seq.start(s, targets, 0.0, s.q_d)
+    t, least = 0.0, np.inf
+    while s.mode == Mode.ARM and t < 20:
+        t = round(t + seq.cfg.period, 9)
+        seq.step(s, t, s.q_d.copy())
+        if s.stage == 1:
+            kin.set(s.q_d)
+            least = min(least, targets.obstacle.clearance(kin.position("T")))
+    return least, s.retreat, s.mode
+
+
+def test_the_way_down_keeps_the_hand_clear_of_the_perceived_object():
+    least, retreat, mode = _descent(clearance=0.015)
+    assert least > 0.005 and 0.03 < retreat < 0.08 and mode == Mode.HAND
+    least, retreat, mode = _descent(clearance=0.0)  # unguarded: the thumb comes down into it
+    assert least < -0.01 and retreat == 0.0 and mode == Mode.HAND

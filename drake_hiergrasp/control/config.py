@@ -39,6 +39,19 @@ class ArmConfig:
     transit_height: float = 0.15
     """The arm first brings the hand this high above the target (m), turned, so that the
     arm does not sweep the object on its way."""
+    clearance: float = 0.015
+    """Guarded descent: on the way down to the pre-grasp point, a hand point
+    (``clearance_frames``) this close (m) to the perceived object (over its footprint and
+    below its top, ``GraspTargets.obstacle``) stops the descent and moves the pre-grasp
+    point back; 0 turns the guard off."""
+    clearance_frames: list[str] = field(
+        default_factory=lambda: ["T", "thumb_distal", "thumb_medial", "I", "index_distal"]
+    )
+    """The hand points the guard keeps clear (the kinematics' frame names)."""
+    retreat_speed: float = 0.1
+    """How fast (m/s) a blocked descent moves the pre-grasp point back ..."""
+    max_retreat: float = 0.08
+    """... up to this much further back (m); after that the hand goes down as it is."""
     approach_angle_deg: float = 8.0
     """The pre-grasp is reached when the hand is also within this angle (deg) of its
     preferred orientation (so that it turns before it goes in) ..."""

@@ -8,7 +8,10 @@ its Jacobian, and the next phase starts when the potential and its rate have con
   position task: it turns toward the orientation the demonstrations held relative to the
   grasp points (``GraspTargets.R_WH``). The arm first goes above a pre-grasp point, then to
   the pre-grasp point ``arm.approach_offset`` back from the target along the approach
-  direction, then in.
+  direction, then in. The way down to the pre-grasp point is guarded: where the targets
+  carry the perceived object (``GraspTargets.obstacle``), a hand point that comes within
+  ``arm.clearance`` of it (over its footprint, below its top) stops the descent and moves
+  the pre-grasp point further back until the hand is clear (``arm.max_retreat``).
 - hand: φ_hand = |p_WT − target_T|² + |p_WI − target_I|² over the wrist (arm joints 4-6)
   and the thumb and index joints.
 - close: thumb and index squeeze along the grasp axis, the other fingers curl.
@@ -52,6 +55,63 @@ class Mode(IntEnum):
 
 
 @dataclass
+class Obstacle:
+    """The perceived object as the hand must clear it on the way down: a vertical prism,
+    its footprint a convex polygon in the world's xy plane, up to ``top``."""
+
+    footprint: np.ndarray
+    """(M, 2) the polygon's corners (world x, y; m), counter-clockwise."""
+    top: float
+    """World z of its top (m)."""
+
+    @staticmethod
+    def around(points_W: np.ndarray, top_quantile: float = 0.98) -> Obstacle | None:
+        """The prism around ``points_W`` (N, 3): their xy points' convex hull, up to the
+        ``top_quantile`` of their heights (a few flying pixels do not raise it); None for
+        fewer than 3 points or a degenerate footprint."""
+        pts = np.asarray(points_W, float)
+        pts = pts[np.all(np.isfinite(pts), axis=1)]
+        if len(pts) < 3:
+            return None
+        hull = convex_hull(pts[:, :2])
+        if len(hull) < 3:
+            return None
+        return Obstacle(hull, float(np.quantile(pts[:, 2], top_quantile)))
+
+    def clearance(self, p_W: np.ndarray) -> float:
+        """How far (m) ``p_W`` is clear of the prism: above its top, or outside its
+        footprint (the larger; the distance to the nearest edge's line outside, a lower
+        bound of the true distance past a corner); negative inside."""
+        a = self.footprint
+        b = np.roll(a, -1, axis=0)
+        e = b - a
+        n = np.stack([e[:, 1], -e[:, 0]], 1) / np.linalg.norm(e, axis=1, keepdims=True)
+        outside = float(np.max(((p_W[:2] - a) * n).sum(1)))
+        return max(outside, float(p_W[2] - self.top))
+
+
+def convex_hull(xy: np.ndarray) -> np.ndarray:
+    """(M, 2) the convex hull of the points ``xy`` (N, 2), counter-clockwise, without
+    collinear points (Andrew's monotone chain)."""
+    pts = np.unique(np.asarray(xy, float), axis=0)  # sorted by x, then y
+    if len(pts) < 3:
+        return pts
+
+    def half(points):
+        out: list = []
+        for p in points:
+            while len(out) >= 2:
+                o, a = out[-2], out[-1]
+                if (a[0] - o[0]) * (p[1] - o[1]) - (a[1] - o[1]) * (p[0] - o[0]) > 0:
+                    break
+                out.pop()
+            out.append(p)
+        return out[:-1]
+
+    return np.array(half(pts) + half(pts[::-1]))
+
+
+@dataclass
 class GraspTargets:
     """Targets of one grasp in the world frame (the grasp-point generator's output)."""
 
@@ -68,6 +128,9 @@ class GraspTargets:
     """Why there are no targets, when ``ok`` is False."""
     source: str = ""
     """Which generator produced them (hier-feat, point-cloud, ...)."""
+    obstacle: Obstacle | None = None
+    """The perceived object, for the guarded descent to the pre-grasp point (None: not
+    guarded)."""
 
     @staticmethod
     def none(reason: str, source: str = "") -> GraspTargets:
@@ -164,6 +227,9 @@ class SequencerState:
     """The targets latched at the start."""
     status: str = ""
     """Why the sequencer failed (empty while it has not)."""
+    retreat: float = 0.0
+    """How much further back (m) than ``arm.approach_offset`` the guarded descent has
+    moved the pre-grasp point."""
 
     def __deepcopy__(self, memo) -> SequencerState:
         # Drake clones abstract state with deepcopy at every update: copy the arrays
@@ -179,6 +245,7 @@ class SequencerState:
             self.lift_goal.copy(),
             copy.deepcopy(self.targets, memo),
             self.status,
+            self.retreat,
         )
 
 
@@ -249,6 +316,7 @@ class GraspSequencer:
         s.targets = targets
         s.q_d = np.array(q, float)
         s.mode, s.t_mode, s.phi, s.stage = Mode.ARM, t, np.inf, 0
+        s.retreat = 0.0
         status = ""
         if not targets.ok:
             s.mode = Mode.FAILED
@@ -319,9 +387,14 @@ class GraspSequencer:
         if s.stage == 0 and dt_mode < cfg.period:  # pre-shape the hand for the approach
             q_d[7:19] = self.approach_posture(targets)
         stage = int(s.stage)
-        phi, angle_error = self._arm_step(
-            q_d, self.arm_goal(targets, stage), targets.R_WH, full_pose=stage > 0
-        )
+        goal = self.arm_goal(targets, stage, s.retreat)
+        if stage == 1 and s.retreat < arm.max_retreat and self._blocked(q_d, targets):
+            # A hand point is over the object and about to touch it: do not go lower;
+            # move the pre-grasp point back (the hand follows it) until the hand is clear.
+            s.retreat = min(s.retreat + arm.retreat_speed * cfg.period, arm.max_retreat)
+            goal = self.arm_goal(targets, stage, s.retreat)
+            goal[2] = max(goal[2], self.kin.position("H")[2])
+        phi, angle_error = self._arm_step(q_d, goal, targets.R_WH, full_pose=stage > 0)
         self._preshape_step(q_d, targets)
         rate = abs(s.phi - phi) / cfg.period if np.isfinite(s.phi) else np.inf
         s.phi = phi
@@ -425,16 +498,33 @@ class GraspSequencer:
             q_hand[HAND_JOINTS.index(name)] = angle
         return q_hand
 
-    def arm_goal(self, targets: GraspTargets, stage: int) -> np.ndarray:
+    def arm_goal(self, targets: GraspTargets, stage: int, retreat: float = 0.0) -> np.ndarray:
         """Stage 0: above the pre-grasp point; 1: the pre-grasp point (back along the
-        approach direction and up from the target); 2: the target."""
+        approach direction and up from the target, ``retreat`` further back); 2: the
+        target."""
         if stage == 2:
             return targets.p_WH
         back, up = self.cfg.arm.approach_offset
+        back += retreat
         goal = targets.p_WH + back * approach_direction(targets, self.p_HP) + np.array([0, 0, up])
         if stage == 0:
             goal[2] = max(goal[2], targets.p_WH[2] + self.cfg.arm.transit_height)
         return goal
+
+    def _blocked(self, q_d: np.ndarray, targets: GraspTargets) -> bool:
+        """Whether, at ``q_d``, a hand point (``arm.clearance_frames``, those the
+        kinematics has) is within ``arm.clearance`` of ``targets.obstacle``; False when
+        the targets carry none or the guard is off."""
+        arm = self.cfg.arm
+        if targets.obstacle is None or arm.clearance <= 0:
+            return False
+        self.kin.set(q_d)
+        frames = getattr(self.kin, "frames", {"T": None, "I": None})
+        return any(
+            targets.obstacle.clearance(self.kin.position(f)) < arm.clearance
+            for f in arm.clearance_frames
+            if f in frames
+        )
 
     # -- mode changes -----------------------------------------------------------------
     @staticmethod

@@ -30,7 +30,9 @@ class R2Kinematics:
 
     Works on actuated-joint vectors (arm 7 then hand 12, ``names`` order); passive coupled
     joints follow their drivers, and a driver's Jacobian column includes its followers'.
-    Frames are named "H" (hand frame), "T" (thumb tip) and "I" (index tip).
+    Frames are named "H" (hand frame), "T" (thumb tip) and "I" (index tip); for the
+    guarded descent also "thumb_distal", "thumb_medial" and "index_distal" (the origins of
+    those links, at their proximal joints).
     """
 
     def __init__(self, plant: MultibodyPlant, model):
@@ -51,6 +53,9 @@ class R2Kinematics:
             "H": plant.GetFrameByName(HAND_FRAME, model),
             "T": plant.GetFrameByName(THUMB_TIP, model),
             "I": plant.GetFrameByName(INDEX_TIP, model),
+            "thumb_distal": plant.GetFrameByName("left_thumb_distal", model),
+            "thumb_medial": plant.GetFrameByName("left_thumb_medial", model),
+            "index_distal": plant.GetFrameByName("left_index_distal", model),
         }
 
     def set(self, q_act: np.ndarray) -> None:
