@@ -2,6 +2,7 @@
 
 Reproduce:  .venv/bin/python benchmarks/bench_trial.py [--steps 0.005] [--records 0 25]
             [--hand-contact hydroelastic pinch point] [--models-dir data/models]
+            [--guard on off]
 (needs data/r2_grasps.h5 and data/models/{cylinder,cuboid}.npz: run
 experiments/grasp_trials.py once, or 'hiergrasp train')
 
@@ -19,6 +20,7 @@ the SAP solve, the PD actuators). The Python parts are timed by wrapping their f
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import itertools
 import time
 from collections import defaultdict
@@ -27,6 +29,7 @@ import torch
 from pydrake.systems.analysis import Simulator
 
 from drake_hiergrasp.control import grasp_controller, gravity, sequencer
+from drake_hiergrasp.control.config import controller_for
 from drake_hiergrasp.dataset.store import GraspDataset
 from drake_hiergrasp.features.model_io import load_model
 from drake_hiergrasp.perception.backbones import make_backbone
@@ -82,6 +85,13 @@ def main() -> None:
         choices=HAND_CONTACTS,
         help="how the hand touches, to compare (TrialConfig.hand_contact)",
     )
+    p.add_argument(
+        "--guard",
+        nargs="+",
+        default=["on"],
+        choices=["on", "off"],
+        help="the guarded descent (ControllerConfig.arm.clearance) on, or off, to compare",
+    )
     args = p.parse_args()
     # Before any diagram is built: the systems bind these methods when they declare ports.
     _timed(sequencer.GraspSequencer, "step", "controller: sequencer step")
@@ -99,12 +109,16 @@ def main() -> None:
     for k in args.records:
         r = ds[novel[k]]
         model = load_model(f"{args.models_dir}/{r.object_type}.npz")
-        for dt, contact in itertools.product(args.steps, args.hand_contact):
+        for dt, contact, guard in itertools.product(args.steps, args.hand_contact, args.guard):
+            controller = controller_for(r.object_type)
+            if guard == "off":
+                controller.arm = dataclasses.replace(controller.arm, clearance=0.0)
             cfg = TrialConfig(
                 object_name=r.object_name,
                 pose=placed_object(specs[r.object_name], r.X_WO),
                 time_step=dt,
                 hand_contact=contact,
+                controller=controller,
             )
             TIMERS.clear()
             CPU.clear()
@@ -114,10 +128,11 @@ def main() -> None:
             inside = sum(v for k, v in TIMERS.items() if k.startswith(("controller", "gravity")))
             parts = dict(TIMERS) | {"Drake C++ plant step (the rest of AdvanceTo)": adv - inside}
             rows.append(
-                (r.record_id, dt, contact, res, sim / adv, sim / adv_cpu, parts, res.wall_time)
+                (r.record_id, dt, f"{contact}, guard {guard}", res, sim / adv, sim / adv_cpu)
+                + (parts, res.wall_time)
             )
     print(
-        "| record | time step (s) | hand contact | success | realtime factor (trial) | in AdvanceTo, wall "
+        "| record | time step (s) | hand contact, guarded descent | success | realtime factor (trial) | in AdvanceTo, wall "
         "| in AdvanceTo, CPU | where the trial's wall time goes |"
     )
     print("|---|---|---|---|---|---|---|---|")
