@@ -95,6 +95,12 @@ def test_playback_perceiver_locator_generator_ports(cylinder_records, cylinder_m
     cos = (np.trace(targets.R_WH.T @ R_WH) - 1) / 2
     assert np.degrees(np.arccos(np.clip(cos, -1, 1))) < 35
     assert targets.q_preshape.shape == (12,)
+    # The targets carry the perceived object for the guarded descent: its true centre lies
+    # inside the footprint, its top above the tips, and 20 cm aside is clear.
+    ob = targets.obstacle
+    assert ob is not None and ob.top > max(targets.p_WT[2], targets.p_WI[2])
+    assert ob.clearance(X_WO) < -0.01
+    assert ob.clearance(X_WO + [0.0, 0.2, 0.0]) > 0.1
 
 
 def test_hand_target_from_the_tips_follows_the_demonstrated_placement(cylinder_model):
@@ -147,6 +153,7 @@ def test_point_cloud_generator_centres_the_grasp_on_the_cloud(
     # Thumb and index lie across the camera's horizontal viewing direction (T → I away).
     view = centre - r.frame.X_WC.translation()
     assert (t.p_WI - t.p_WT)[:2] @ view[:2] > 0
+    assert t.obstacle is not None and t.obstacle.clearance(centre) < -0.01
 
 
 def test_empty_depth_travels_down_as_a_reason(cylinder_records, cylinder_model, squeezenet):
