@@ -22,8 +22,8 @@ from drake_hiergrasp.control.sequencer import (
     Mode,
     Obstacle,
     SequencerState,
-    convex_hull,
 )
+from drake_hiergrasp.geometry import convex_hull
 
 P_HP = np.array([0.07, 0.0, -0.01])
 """A palm centre in the hand frame."""
@@ -47,6 +47,7 @@ class LinearKinematics:
         self.J_I[:, 4:7] = 0.1 * np.eye(3)
         self.J_I[:, 11:14] = 0.05 * np.eye(3)  # index
         self.offset = {"T": np.array([0.1, 0.03, -0.03]), "I": np.array([0.12, -0.03, -0.03])}
+        self.frames = ("H", "T", "I")
         self.q = np.zeros(n)
         self.nan = False
 
@@ -245,7 +246,8 @@ def test_per_type_defaults_are_yaml_on_the_dataclass_defaults():
 
 
 def test_a_copied_state_is_equal_and_independent():
-    # Drake clones the state with deepcopy; SequencerState.__deepcopy__ must copy every field.
+    # Drake clones the state with deepcopy; SequencerState.__deepcopy__ must copy every field
+    # (the latched targets are read-only: the copies share them).
     s = SequencerState(
         q_d=np.arange(19.0),
         mode=Mode.CLOSE,
@@ -266,8 +268,7 @@ def test_a_copied_state_is_equal_and_independent():
             np.testing.assert_array_equal(a, b)
             assert a is not b
         elif isinstance(a, GraspTargets):
-            np.testing.assert_array_equal(a.p_WT, b.p_WT)
-            assert a is not b and a.p_WT is not b.p_WT
+            assert a is b
         else:
             assert a == b, f.name
 

@@ -30,8 +30,7 @@ that holds that state and calls ``GraspSequencer.step`` every period.
 
 from __future__ import annotations
 
-import copy
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Collection, Sequence
 from dataclasses import dataclass, field
 from enum import IntEnum
 from typing import Protocol
@@ -39,6 +38,7 @@ from typing import Protocol
 import numpy as np
 
 from drake_hiergrasp.control.config import ControllerConfig
+from drake_hiergrasp.geometry import convex_hull
 from drake_hiergrasp.robot.joints import ARM_JOINTS, HAND_JOINTS
 
 
@@ -88,27 +88,6 @@ class Obstacle:
         n = np.stack([e[:, 1], -e[:, 0]], 1) / np.linalg.norm(e, axis=1, keepdims=True)
         outside = float(np.max(((p_W[:2] - a) * n).sum(1)))
         return max(outside, float(p_W[2] - self.top))
-
-
-def convex_hull(xy: np.ndarray) -> np.ndarray:
-    """(M, 2) the convex hull of the points ``xy`` (N, 2), counter-clockwise, without
-    collinear points (Andrew's monotone chain)."""
-    pts = np.unique(np.asarray(xy, float), axis=0)  # sorted by x, then y
-    if len(pts) < 3:
-        return pts
-
-    def half(points):
-        out: list = []
-        for p in points:
-            while len(out) >= 2:
-                o, a = out[-2], out[-1]
-                if (a[0] - o[0]) * (p[1] - o[1]) - (a[1] - o[1]) * (p[0] - o[0]) > 0:
-                    break
-                out.pop()
-            out.append(p)
-        return out[:-1]
-
-    return np.array(half(pts) + half(pts[::-1]))
 
 
 @dataclass
@@ -181,6 +160,9 @@ class Kinematics(Protocol):
     """Lower joint limits (rad, ``JOINTS`` order)."""
     upper: np.ndarray
     """Upper joint limits (rad)."""
+    frames: Collection[str]
+    """The frames it can evaluate: "H", "T" and "I", and any of ``ArmConfig.
+    clearance_frames`` (the guarded descent checks only the ones it has)."""
 
     def set(self, q: np.ndarray) -> None:
         """Sets the joints."""
@@ -224,7 +206,8 @@ class SequencerState:
     lift_goal: np.ndarray = field(default_factory=lambda: np.zeros(3))
     """p_WH at the top of the lift."""
     targets: GraspTargets = field(default_factory=lambda: GraspTargets.none("not yet perceived"))
-    """The targets latched at the start."""
+    """The targets latched at the start; read-only from then on (copies of the state share
+    them)."""
     status: str = ""
     """Why the sequencer failed (empty while it has not)."""
     retreat: float = 0.0
@@ -243,7 +226,7 @@ class SequencerState:
             self.q_close.copy(),
             self.lift_start.copy(),
             self.lift_goal.copy(),
-            copy.deepcopy(self.targets, memo),
+            self.targets,  # read-only once latched: shared, not copied
             self.status,
             self.retreat,
         )
@@ -519,11 +502,10 @@ class GraspSequencer:
         if targets.obstacle is None or arm.clearance <= 0:
             return False
         self.kin.set(q_d)
-        frames = getattr(self.kin, "frames", {"T": None, "I": None})
         return any(
             targets.obstacle.clearance(self.kin.position(f)) < arm.clearance
             for f in arm.clearance_frames
-            if f in frames
+            if f in self.kin.frames
         )
 
     # -- mode changes -----------------------------------------------------------------

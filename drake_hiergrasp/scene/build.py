@@ -35,6 +35,7 @@ from pydrake.multibody.plant import (
 )
 from pydrake.systems.framework import DiagramBuilder
 
+from drake_hiergrasp.geometry import convex_hull
 from drake_hiergrasp.robot.r2 import (
     CAMERA_FRAME,
     R2Config,
@@ -368,28 +369,7 @@ def _footprint_polygon(spec: ObjectSpec, X_WO: RigidTransform) -> np.ndarray:
         ring = np.stack([h[0] * np.cos(t), h[1] * np.sin(t), np.zeros_like(t)], axis=1)
         return X_WO.multiply(ring.T).T[:, :2]
     xy = footprint_corners(spec, X_WO)
-    return _convex_hull(xy)
-
-
-def _convex_hull(points: np.ndarray) -> np.ndarray:
-    """Andrew's monotone chain; counter-clockwise hull of 2D points."""
-    pts = sorted(map(tuple, np.round(points, 9)))
-    if len(pts) <= 2:
-        return np.array(pts)
-
-    def cross(o, a, b):
-        return (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])
-
-    lower, upper = [], []
-    for p in pts:
-        while len(lower) >= 2 and cross(lower[-2], lower[-1], p) <= 0:
-            lower.pop()
-        lower.append(p)
-    for p in reversed(pts):
-        while len(upper) >= 2 and cross(upper[-2], upper[-1], p) <= 0:
-            upper.pop()
-        upper.append(p)
-    return np.array(lower[:-1] + upper[:-1])
+    return convex_hull(xy)
 
 
 __all__ = [
