@@ -229,9 +229,9 @@ def dataset_build(
     ray_address: str | None = None,
 ) -> None:
     """Render scenes and solve demonstrated grasps: 120 single-object records (12 objects
-    x 10), 24 cluttered scenes and 50 novel-object scenes. With --workers, --ray or
-    --ray-address each record is made from a cold IK start (such builds agree with each
-    other record for record; a build in this process may differ in a few IK solutions)."""
+    x 10), 24 cluttered scenes and 50 novel-object scenes. Each record is made from a cold
+    IK start, so a build in this process, with --workers, --ray or --ray-address gives the
+    same records."""
     from drake_hiergrasp.dataset.generate import (
         DatasetConfig,
         generate,

@@ -122,3 +122,20 @@ def test_a_hand_inside_the_object_is_not_plausible(scene):
     g["hand_frame"] = C_BOX
     v = plausibility(g, depth, K, mask, plane)
     assert not v.plausible and "the hand frame is inside the object" in v.reasons
+
+
+def test_object_points_are_every_valid_masked_pixel_in_image_order_evenly_subsampled():
+    rng = np.random.default_rng(3)
+    depth = rng.uniform(0.4, 1.2, (H, W))
+    depth[rng.uniform(size=(H, W)) < 0.1] = np.nan
+    depth[rng.uniform(size=(H, W)) < 0.05] = 0.0
+    mask = np.zeros((H, W), bool)
+    mask[100:300, 200:260] = rng.uniform(size=(200, 60)) < 0.7
+    mask[350, 10] = True  # a far pixel widens the mask's bounds
+    rows, cols = np.nonzero(mask & np.isfinite(depth) & (depth > 0))
+    z = depth[rows, cols]
+    full = np.stack([(cols - K[0, 2]) / K[0, 0] * z, (rows - K[1, 2]) / K[1, 1] * z, z], 1)
+    np.testing.assert_array_equal(object_points(depth, K, mask), full)
+    keep = np.linspace(0, len(full) - 1, 500).astype(int)
+    np.testing.assert_array_equal(object_points(depth, K, mask, limit=500), full[keep])
+    assert object_points(depth, K, np.zeros((H, W), bool)).shape == (0, 3)

@@ -239,7 +239,7 @@ if __name__ == "__main__":
 
 
 @pytest.mark.slow
-def test_dataset_records_made_on_ray_equal_the_local_workers(netns, tmp_path):
+def test_dataset_records_are_the_same_here_on_local_workers_and_on_ray(netns, tmp_path):
     import numpy as np
 
     from drake_hiergrasp.dataset.store import GraspDataset
@@ -265,7 +265,6 @@ def test_dataset_records_made_on_ray_equal_the_local_workers(netns, tmp_path):
         assert np.array_equal(p.q, r.q) and np.array_equal(p.p_CT, r.p_CT)
         assert np.array_equal(p.frame.color, r.frame.color)
         assert np.array_equal(p.frame.depth, r.frame.depth, equal_nan=True)
-        # This process (IK warm-started from the previous record): the same scenes and
-        # images; an IK solution may differ slightly.
+        # This process: the same records too (each from a cold IK start).
         assert np.array_equal(h.frame.color, p.frame.color)
-        assert np.abs(h.p_CT - p.p_CT).max() < 1e-3
+        assert np.array_equal(h.q, p.q) and np.array_equal(h.p_CT, p.p_CT)

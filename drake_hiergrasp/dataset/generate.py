@@ -255,6 +255,8 @@ class DatasetGenerator:
                 f"{STYLES} or empty"
             )
         self.warm: dict = {}
+        """IK warm starts (the last solution per grasp type) within one record's pose tries;
+        cleared for each record (``make_record``)."""
         self.first_try = []  # per IK problem: solved on its first attempt?
 
     # -- poses -------------------------------------------------------------------------
@@ -327,7 +329,15 @@ class DatasetGenerator:
 
     # -- one record ----------------------------------------------------------------------
     def make_record(self, job: _Job) -> GraspRecord:
-        """Draws poses until the object is visible and a demonstration exists."""
+        """Draws poses until the object is visible and a demonstration exists.
+
+        Each record starts from a cold IK start (no warm start from the records made before
+        it), so a record depends only on its job, not on the process that made it or the
+        records it made before: a build in this process, on local workers and on Ray gives
+        the same records, to the bit. (Warm starts across records made the IK first-try
+        rate no higher: 61 % against 64 % cold on the paper-like dataset, session 15, and
+        changed 43 of 194 demonstrations and 4 scenes.)"""
+        self.warm.clear()
         rng = np.random.default_rng(job.seed)
         specs = self.novel if job.split == "novel" else self.training
         spec = specs[job.target]
@@ -570,10 +580,8 @@ def record_worker(config: DatasetConfig) -> DatasetGenerator:
 
 
 def record_job(gen: DatasetGenerator, job: dict) -> dict:
-    """``work`` of a dataset worker: one record, made from a cold start (no IK warm start
-    from the records this worker made before, so a record does not depend on which worker
-    made it)."""
-    gen.warm.clear()
+    """``work`` of a dataset worker: one record (``make_record``: from a cold IK start, so
+    a record does not depend on which worker made it)."""
     n = len(gen.first_try)
     record = gen.make_record(_Job(**job))
     return {"record": record, "first_try": gen.first_try[n:]}
@@ -603,8 +611,8 @@ def generate(
 ) -> dict:
     """Builds the dataset file; returns a summary (counts, IK first-try rate). ``runner``
     (``drake_hiergrasp.jobs.Runner``; None: here, one record after the other) makes the
-    records in worker processes or on Ray; each record is then made from a cold IK start,
-    so such a build equals the other such builds, not necessarily this process's. Records
+    records in worker processes or on Ray; each record is made from a cold IK start, so
+    every build of a configuration gives the same records, wherever they are made. Records
     are written to the file as they are made (``DatasetWriter.append``), and nothing of a
     record is kept once it is written, so memory does not grow with the dataset's size
     (made on workers, the records pass through the driver as they arrive)."""
