@@ -34,7 +34,7 @@ from drake_hiergrasp.perception.segmentation import (
     segment_object,
 )
 
-SETTINGS = [(6000, 300), (4000, 300), (3000, 300), (2000, 300), (1500, 300), (1000, 300)]
+SETTINGS = [(3000, 300), (6000, 300), (4000, 300), (2000, 300), (1500, 300), (1000, 300)]
 """(ransac_points, ransac_iterations); the first is the default."""
 
 

@@ -439,7 +439,8 @@ def train(
 @click.pass_context
 def evaluate(ctx: click.Context, what: str | None, args: tuple[str, ...]) -> None:
     """Run an experiment: 'cv' (Table I), 'compare' (Table II), 'trials' (Table III),
-    'cuboid-errors', 'layer-mapping', 'real-frames', 'real-frames-ablation', 'cuboid-ablation'. Options after
+    'cuboid-errors', 'layer-mapping', 'real-frames', 'real-frames-ablation', 'real-frames-draws',
+    'cuboid-ablation'. Options after
     the name go to the experiment ('hiergrasp evaluate cv --help' lists them); results go
     to experiments/results/ of the working directory unless --out says otherwise."""
     from drake_hiergrasp import experiments

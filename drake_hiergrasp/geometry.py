@@ -1,4 +1,5 @@
-"""Plane geometry shared by the scene builder and the controller (no Drake here)."""
+"""Plane geometry shared by the scene builder and the controller, and image-mask bounds
+shared by perception and the features (numpy only, no Drake here)."""
 
 from __future__ import annotations
 
@@ -27,4 +28,13 @@ def convex_hull(xy: np.ndarray) -> np.ndarray:
     return np.array(half(pts) + half(pts[::-1]))
 
 
-__all__ = ["convex_hull"]
+def mask_bounds(mask: np.ndarray) -> tuple[int, int, int, int]:
+    """(r0, r1, c0, c1), half-open: the rows and columns that hold a 2-D mask's pixels
+    ((0, 0, 0, 0) when it has none). Reads the mask's row and column projections only."""
+    rows, cols = np.flatnonzero(mask.any(1)), np.flatnonzero(mask.any(0))
+    if len(rows) == 0:
+        return 0, 0, 0, 0
+    return int(rows[0]), int(rows[-1]) + 1, int(cols[0]), int(cols[-1]) + 1
+
+
+__all__ = ["convex_hull", "mask_bounds"]

@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from drake_hiergrasp.geometry import convex_hull
+from drake_hiergrasp.geometry import convex_hull, mask_bounds
 
 
 def _area(poly):
@@ -38,3 +38,13 @@ def test_fewer_than_three_distinct_points_come_back_sorted():
         [1.0, 2.0],
     ]
     assert convex_hull(np.zeros((0, 2))).shape == (0, 2)
+
+
+def test_mask_bounds_are_the_half_open_rows_and_columns_of_the_pixels():
+    m = np.zeros((6, 8), bool)
+    assert mask_bounds(m) == (0, 0, 0, 0)
+    m[2, 3] = m[4, 6] = True
+    assert mask_bounds(m) == (2, 5, 3, 7)
+    rows, cols = np.nonzero(m)
+    r0, r1, c0, c1 = mask_bounds(m)
+    assert (r0, r1 - 1, c0, c1 - 1) == (rows.min(), rows.max(), cols.min(), cols.max())

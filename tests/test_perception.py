@@ -12,7 +12,10 @@ from drake_hiergrasp.dataset.store import GraspDataset
 from drake_hiergrasp.errors import FrameError
 from drake_hiergrasp.perception.backbones import BackboneError, load_numpy_pickle
 from drake_hiergrasp.perception.masked_cnn import perceive
-from drake_hiergrasp.perception.segmentation import segment_object
+from drake_hiergrasp.perception.segmentation import (
+    same_surface,
+    segment_object,
+)
 from drake_hiergrasp.sensing.frame import RgbdFrame
 
 REAL = Path(__file__).resolve().parents[2] / "shared" / "real_rgbd"
@@ -104,6 +107,28 @@ def test_segmentation_errors(record):
     table_only = np.where(np.isfinite(f.depth), plane_depth, np.nan).astype(np.float32)
     with pytest.raises(FrameError, match="no object above the table"):
         segment_object(RgbdFrame(f.color, table_only, f.K, f.X_WC))
+
+
+def test_a_refit_of_the_same_surface_is_not_a_new_candidate():
+    """A fit of the table 3 deg off, crossing it 1.2 m from a camera tilted 30 deg down,
+    lies 5.4 cm from it at the camera's origin but 1.6 cm at its points' centre: the same
+    surface; a box top 6 cm above the table is not."""
+    t = np.radians(30.0)
+    table = np.array([0.0, -np.cos(t), -np.sin(t), 0.0])
+    crease = np.array([0.0, 0.0, 1.2])
+    table[3] = -table[:3] @ crease
+    u = np.radians(33.0)
+    refit = np.array([0.0, -np.cos(u), -np.sin(u), 0.0])
+    refit[3] = -refit[:3] @ crease
+    assert abs(refit[3] - table[3]) > 0.05  # the old test's offsets: "another plane"
+    # The refit's points: 30 cm beyond the crease, along the refit.
+    along = np.cross(refit[:3], [1.0, 0.0, 0.0])
+    centre = crease + 0.3 * along * np.sign(along[2])
+    assert abs(refit[:3] @ centre + refit[3]) < 1e-12
+    assert same_surface(refit, centre, table)
+    top = table.copy()
+    top[3] -= 0.06  # 6 cm nearer the camera: a box's top
+    assert not same_surface(top, crease - 0.06 * table[:3], table)
 
 
 def test_segmentation_on_real_primesense_frames():

@@ -18,6 +18,7 @@ EXPERIMENTS = {
     "layer-mapping": "layer_mapping",
     "real-frames": "real_frames",
     "real-frames-ablation": "real_frames_ablation",
+    "real-frames-draws": "real_frames_draws",
     "cuboid-ablation": "cuboid_ablation",
 }
 """``hiergrasp evaluate`` names → modules of this package: Table I (cv), Table II

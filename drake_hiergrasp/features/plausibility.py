@@ -17,6 +17,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from drake_hiergrasp.geometry import mask_bounds
+
 TIPS = ("thumb_tip", "index_tip")
 
 
@@ -33,7 +35,7 @@ class SanityConfig:
 def object_points(depth: np.ndarray, K: np.ndarray, mask: np.ndarray, limit: int = 20000):
     """(N, 3) camera-frame points of the valid depth pixels in ``mask`` (subsampled to at
     most ``limit``, evenly)."""
-    r0, r1, c0, c1 = _bounds(mask)
+    r0, r1, c0, c1 = mask_bounds(mask)
     d = depth[r0:r1, c0:c1]
     rows, cols = np.nonzero(mask[r0:r1, c0:c1] & np.isfinite(d) & (d > 0))
     rows, cols = rows + r0, cols + c0  # in the image's row-major order, as over all of it
@@ -42,14 +44,6 @@ def object_points(depth: np.ndarray, K: np.ndarray, mask: np.ndarray, limit: int
         rows, cols = rows[keep], cols[keep]
     z = depth[rows, cols].astype(np.float64)
     return np.stack([(cols - K[0, 2]) / K[0, 0] * z, (rows - K[1, 2]) / K[1, 1] * z, z], 1)
-
-
-def _bounds(mask: np.ndarray) -> tuple[int, int, int, int]:
-    """(r0, r1, c0, c1), half-open: the rows and columns that hold the mask's pixels."""
-    rows, cols = np.flatnonzero(mask.any(1)), np.flatnonzero(mask.any(0))
-    if len(rows) == 0:
-        return 0, 0, 0, 0
-    return int(rows[0]), int(rows[-1]) + 1, int(cols[0]), int(cols[-1]) + 1
 
 
 def height_above(plane_C: np.ndarray, p_C: np.ndarray) -> np.ndarray:

@@ -22,6 +22,7 @@ from drake_hiergrasp.features.contact import DEFAULT_CONTACT, ContactConfig, tou
 from drake_hiergrasp.features.model import GraspModel, GraspPrediction
 from drake_hiergrasp.features.prediction import conv5_score, predict
 from drake_hiergrasp.features.tracing import Tracer, perceive_and_trace
+from drake_hiergrasp.geometry import mask_bounds
 from drake_hiergrasp.perception.backbones import Backbone
 from drake_hiergrasp.perception.masked_cnn import working_frame
 from drake_hiergrasp.perception.segmentation import Segmentation, Target, segment_object
@@ -44,8 +45,9 @@ class ObjectChoice:
 
 
 def _box(mask: np.ndarray) -> tuple[int, int, int, int]:
-    rows, cols = np.nonzero(mask)
-    return int(cols.min()), int(rows.min()), int(cols.max()) + 1, int(rows.max()) + 1
+    """(u0, v0, u1, v1), half-open: the mask's box in pixels."""
+    r0, r1, c0, c1 = mask_bounds(mask)
+    return c0, r0, c1, r1
 
 
 def choose_object(

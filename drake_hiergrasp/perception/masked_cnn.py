@@ -14,6 +14,8 @@ import cv2
 import numpy as np
 import torch
 
+from drake_hiergrasp.errors import FrameError
+from drake_hiergrasp.geometry import mask_bounds
 from drake_hiergrasp.perception.backbones import Backbone
 from drake_hiergrasp.perception.segmentation import (
     Segmentation,
@@ -94,8 +96,10 @@ class Perception:
 
 def crop_transform(mask: np.ndarray, config: CropConfig) -> np.ndarray:
     """The (2, 3) affine map frame → crop for a square around the mask."""
-    rows, cols = np.nonzero(mask)
-    r0, r1, c0, c1 = rows.min(), rows.max(), cols.min(), cols.max()
+    r0, r1, c0, c1 = mask_bounds(mask)
+    if r1 == 0:
+        raise FrameError("the object mask is empty: nothing to crop around")
+    r1, c1 = r1 - 1, c1 - 1  # the last row and column
     side = max(r1 - r0 + 1, c1 - c0 + 1)
     scale = mask.shape[1] / 640
     side = max(side * (1 + 2 * config.margin), config.min_side * scale)

@@ -39,12 +39,14 @@ class SegmentationConfig:
     """RANSAC inlier distance; at least ``noise_sigmas`` times the sensor noise at the
     plane's distance (``depth_noise_sigma``)."""
     ransac_iterations: int = 300
-    ransac_points: int = 6000
+    ransac_points: int = 3000
     """RANSAC searches for each plane among at most this many of the points (an even
     subsample); the plane's inliers are then counted on all of them and the plane refitted
     (``refits``), which settles it where the full search's settles (within 0.1 mm on the
     rendered and real frames of ``tests/test_fast_paths.py``). 0: search the full (strided)
-    cloud."""
+    cloud. Measured on the development frames (``benchmarks/bench_plane_fit.py``): 3,000
+    points keep the support plane of 6,000 within 0.03 mm on the real ones and 0.3 mm on
+    the renders (one of 18 finds the floor too), at 20-35 % less CPU."""
     min_plane_fraction: float = 0.05
     """A candidate plane must hold this fraction of the valid points."""
     max_planes: int = 4
@@ -234,12 +236,7 @@ def candidate_planes(frame: RgbdFrame, config: SegmentationConfig) -> list[np.nd
             break
         if plane[3] < 0:  # the camera (origin) must be on the positive side
             plane = -plane
-        # A second fit of the same surface (a table is seldom flat to the millimetre, and
-        # a depth camera bends it a little) is not a new candidate.
-        same = any(
-            plane[:3] @ q[:3] > np.cos(np.radians(8)) and abs(plane[3] - q[3]) < 0.05
-            for q in planes
-        )
+        same = any(same_surface(plane, rest[inliers].mean(axis=0), q) for q in planes)
         if not same and _table_like(plane, posed, up_in_C, config):
             planes.append(plane)
         rest = rest[~inliers]
@@ -251,6 +248,19 @@ def candidate_planes(frame: RgbdFrame, config: SegmentationConfig) -> list[np.nd
             "supporting surface (or lower min_plane_fraction)"
         )
     return planes
+
+
+def same_surface(plane: np.ndarray, centre: np.ndarray, other: np.ndarray) -> bool:
+    """Whether ``plane``, fitted to points centred at ``centre``, is a second fit of the
+    surface of ``other`` (a table is seldom flat to the millimetre, and a depth camera bends
+    it a little): near-parallel (8 deg), and the centre within 5 cm of ``other``.
+
+    (Comparing the planes' offsets, their distances at the camera's origin, let a refit
+    3 deg off pass for a new plane: a metre from the camera two such planes lie 5 cm apart.
+    On m2t2_real/03 that made a second candidate 5 cm above the table, which won, and
+    whether RANSAC's sample found it decided the support plane.)"""
+    parallel = abs(float(plane[:3] @ other[:3])) > np.cos(np.radians(8))
+    return parallel and abs(float(other[:3] @ centre + other[3])) < 0.05
 
 
 def _ransac_inliers(points: np.ndarray, dist: float, config: SegmentationConfig) -> np.ndarray:
