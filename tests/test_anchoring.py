@@ -11,6 +11,7 @@ from drake_hiergrasp.features.anchoring import (
     Anchors,
     _Extent,
     anchor_grasp,
+    footprint_sides,
     learn_anchors,
 )
 
@@ -317,3 +318,19 @@ def test_the_hand_anchor_survives_the_model_file_and_a_bad_one_is_refused(tmp_pa
 
     with pytest.raises(ModelFileError, match=r"hand_anchor"):
         load_model(_with_meta(path, tmp_path / "bad.npz", damage))
+
+
+def test_stray_pixels_trailing_from_a_box_do_not_turn_its_footprint_sides():
+    """A streak of mixed depth pixels trailing 15 cm from a box's corner along the view
+    (m2t2_real's boxes) set the old rectangle's diagonal; the sides follow the box. (Last
+    in this file: ``box`` draws from the module's generator.)"""
+    yaw = np.radians(20.0)
+    ext, _ = box(0.11, 0.05, 0.12, yaw)
+    corner = ext.points[np.argmax(ext.points[:, 0] + ext.points[:, 1])]
+    streak = corner + np.linspace(0.01, 0.15, 40)[:, None] * np.array([0.6, 0.8, -0.3])
+    streak[:, 2] = np.clip(streak[:, 2], 0.01, None)
+    stray = extent(np.concatenate([ext.points, streak]))
+    for e in (ext, stray):
+        u, _ = footprint_sides(e)
+        off = np.degrees(np.arctan2(u[1], u[0]) - yaw) % 90
+        assert min(off, 90 - off) < 2.0, off

@@ -212,26 +212,49 @@ def grasp_axes(points: dict[str, np.ndarray], up: np.ndarray):
 
 
 def footprint_sides(ext: _Extent) -> tuple[np.ndarray, np.ndarray]:
-    """The two horizontal directions of the sides of the object's footprint (its points'
-    smallest enclosing rectangle on the table).
+    """The two horizontal directions of the sides of the object's footprint: the smallest
+    enclosing rectangle on the table of its points, once the points that stand apart from
+    their neighbours are dropped (``inlying_points``).
 
-    Measured from the extreme points, so a few stray depth pixels can turn it: on the
-    half-resolution m2t2_real frames it turned three boxes' sides by 30-40 deg. The
-    rectangle of least area between the points' 2 % quantiles (commit 6bc2324) kept those
-    sides and halved the resolution shift's median on the development sources, but the
-    held-out sources' plausible cuboid grasps fell from 84 % to 78 %: not kept. The
-    direction of the densest straight band of footprint points (a seen face; session 13)
-    kept the sides within 2 deg at both resolutions, but the held-out boxes marked by a
-    box in clutter (osd_uoais) fell from 14 to 12 of 19: not kept either."""
+    The rectangle is set by the extreme points, so a few stray depth pixels turn it: on the
+    development real frames (m2t2_real) a streak of mixed pixels trailing from a box's edge
+    along the view set the rectangle's diagonal, and it turned 30-50 deg between 1280x720
+    and 640x360 (the granola bar box of frame 03, the fruit snacks box of 02: grasps 8.4 and
+    9.6 cm apart). Without the strays the sides stay within 3 deg at both resolutions and
+    lie along the boxes' seen faces. (Tried before and withdrawn: the rectangle between the
+    points' 2 % quantiles, commit 6bc2324, and the direction of the densest seen face,
+    session 13.)"""
     up = ext.up
     a = _unit(np.cross(up, [1.0, 0.0, 0.0]))
     if a is None:
         a = _unit(np.cross(up, [0.0, 1.0, 0.0]))
     b = np.cross(up, a)
-    xy = np.stack([ext.points @ a, ext.points @ b], 1).astype(np.float32)
+    pts = inlying_points(ext.points)
+    xy = np.stack([pts @ a, pts @ b], 1).astype(np.float32)
     angle = np.radians(cv2.minAreaRect(xy)[2])
     u = np.cos(angle) * a + np.sin(angle) * b
     return u, np.cross(up, u)
+
+
+OUTLIER_NEIGHBOURS = 20
+OUTLIER_STD_RATIO = 2.0
+"""``inlying_points``: a point whose mean distance to its ``OUTLIER_NEIGHBOURS`` nearest
+neighbours exceeds the mean over all points by this many standard deviations is a stray
+(open3d's statistical outlier removal, with its documentation's settings)."""
+
+
+def inlying_points(points: np.ndarray) -> np.ndarray:
+    """``points`` (N, 3) without the strays (open3d's ``remove_statistical_outlier``):
+    mixed depth pixels at an object's edges stand apart from the surface points, which
+    lie densely on the object's faces. Fewer than ``2 * OUTLIER_NEIGHBOURS`` points come
+    back as they are."""
+    import open3d as o3d
+
+    if len(points) < 2 * OUTLIER_NEIGHBOURS:
+        return points
+    cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.asarray(points, float)))
+    _, keep = cloud.remove_statistical_outlier(OUTLIER_NEIGHBOURS, OUTLIER_STD_RATIO)
+    return points[np.asarray(keep, dtype=np.int64)]
 
 
 def view_frame(ext: _Extent) -> tuple[np.ndarray, np.ndarray]:
