@@ -355,6 +355,14 @@ def dataset_inspect(path: Path, out: Path | None, force: bool) -> None:
     show_default=True,
     help="Where features' paths end: 'image' or an early layer (e.g. fire3).",
 )
+@click.option(
+    "--parent-unit",
+    type=click.Choice(["consensus", "max"]),
+    default="consensus",
+    show_default=True,
+    help="Where the model's paths start when it predicts (FeatureConfig.parent_unit): "
+    "where its conv-5 filters agree, or the parent filter's max (the paper's).",
+)
 @click.option("--exclude", default=None, help="Leave this object's records out.")
 @click.option(
     "--out", type=click.Path(path_type=Path), required=True, help="Model file to write (.npz)."
@@ -375,6 +383,7 @@ def train(
     backbone: str,
     weights: Path | None,
     locate_at: str,
+    parent_unit: str,
     exclude: str | None,
     out: Path,
     force: bool,
@@ -414,7 +423,7 @@ def train(
     for extra in also:
         with GraspDataset.open(extra) as ds:
             records += [ds[i] for i in ds.select(grasp_type=grasp_type, split="single")]
-    learner = FeatureLearner(net, FeatureConfig(locate_at=locate_at))
+    learner = FeatureLearner(net, FeatureConfig(locate_at=locate_at, parent_unit=parent_unit))
     model = learner.learn(
         records, method, progress=lambda r: tqdm(r, desc="perceiving", unit="record")
     )

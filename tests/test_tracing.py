@@ -7,7 +7,12 @@ import torch
 
 from drake_hiergrasp.features.model import EFFECTORS
 from drake_hiergrasp.features.parallel import one_torch_thread
-from drake_hiergrasp.features.tracing import Tracer, perceive_and_trace, reference_trace
+from drake_hiergrasp.features.tracing import (
+    Tracer,
+    consensus_unit,
+    perceive_and_trace,
+    reference_trace,
+)
 from drake_hiergrasp.features.windowed import WindowedBackprop
 from drake_hiergrasp.perception.masked_cnn import perceive
 
@@ -124,3 +129,35 @@ def _one_hot(a, f, unit):
     seed = torch.zeros(a.shape)
     seed[f, unit[0], unit[1]] = 1.0
     return seed
+
+
+def test_consensus_unit_starts_the_path_where_the_models_filters_agree():
+    """Parent filter 0 responds most at (0, 0), where the model's other conv-5 filters are
+    silent (another object), and less at (3, 3), where they all respond (the object of the
+    model's type): the paper's max starts the path at (0, 0), the consensus at (3, 3)."""
+    a5 = torch.zeros(4, 5, 5)
+    a5[0, 0, 0], a5[0, 3, 3] = 10.0, 6.0
+    a5[1, 3, 3], a5[1, 3, 4] = 2.0, 1.0
+    a5[2, 3, 3], a5[2, 0, 0] = 5.0, 0.5
+    a5[3, 0, 0] = 9.0  # not one of the model's filters: it has no say
+    assert consensus_unit(a5, 0, ()) == ((0, 0), 10.0)
+    assert consensus_unit(a5, 0, (0, 1, 2)) == ((3, 3), 6.0)
+    assert consensus_unit(a5, 0, (0,)) == ((0, 0), 10.0)  # alone, its own max
+    assert consensus_unit(a5, 0, (0, 3)) == ((0, 0), 10.0)
+
+
+def test_a_consensus_path_is_memoised_apart_from_the_max_path(squeezenet, records, cylinder_model):
+    """On a demonstration (one object) the consensus start agrees with the paper's max for
+    the model's features, and asking for one does not change what the other returns."""
+    p = perceive(records["cylinder"][0].frame, squeezenet)
+    tracer = Tracer(squeezenet, p)
+    consensus = tuple(cylinder_model.conv5)
+    feats = [tuple(f) for e in EFFECTORS for f in cylinder_model.effectors[e].features]
+    plain = [tracer.path_end(f) for f in feats]
+    agreed = [tracer.path_end(f, consensus) for f in feats]
+    assert [tracer.path_end(f) for f in feats] == plain
+    same = sum(a == b for a, b in zip(plain, agreed))
+    assert same >= 0.8 * len(feats), f"{same} of {len(feats)} paths start at the same unit"
+    for stage, _f, unit, _v in agreed:
+        mask = squeezenet.stage_mask(p.mask, stage, p.activations[stage].shape[-2:])[0, 0]
+        assert mask[unit] > 0  # on the object

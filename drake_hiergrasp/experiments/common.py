@@ -50,6 +50,12 @@ def parser(doc: str, prog: str | None = None) -> argparse.ArgumentParser:
         "mean, the paper's, or one of features.tracing.LOCATE_BY)",
     )
     p.add_argument(
+        "--parent-unit",
+        default="consensus",
+        help="where a feature's path starts at prediction (FeatureConfig.parent_unit: "
+        "consensus, the default, or max, the paper's)",
+    )
+    p.add_argument(
         "--crop-size",
         type=int,
         default=None,
@@ -61,14 +67,18 @@ def parser(doc: str, prog: str | None = None) -> argparse.ArgumentParser:
     return p
 
 
-def feature_config(locate_at: str = "image", locate_by: str = "mean"):
+def feature_config(
+    locate_at: str = "image", locate_by: str = "mean", parent_unit: str = "consensus"
+):
     """The ``FeatureConfig`` of the experiments' options."""
     from drake_hiergrasp.features.model import FeatureConfig
-    from drake_hiergrasp.features.tracing import LOCATE_BY
+    from drake_hiergrasp.features.tracing import LOCATE_BY, PARENT_UNITS
 
     if locate_by not in LOCATE_BY:
         raise UsageError(f"--locate-by {locate_by}: choose from {', '.join(LOCATE_BY)}")
-    return FeatureConfig(locate_at=locate_at, locate_by=locate_by)
+    if parent_unit not in PARENT_UNITS:
+        raise UsageError(f"--parent-unit {parent_unit}: choose from {', '.join(PARENT_UNITS)}")
+    return FeatureConfig(locate_at=locate_at, locate_by=locate_by, parent_unit=parent_unit)
 
 
 def perception_config(crop_size: int | None = None):
@@ -131,7 +141,7 @@ def evaluator(args: argparse.Namespace):
     return Evaluator(
         ds,
         make_backbone(args.backbone),
-        feature_config(args.locate_at, args.locate_by),
+        feature_config(args.locate_at, args.locate_by, args.parent_unit),
         perception_config(args.crop_size),
     )
 
@@ -172,6 +182,7 @@ def evaluator_worker(
     learner_workers: int | None,
     locate_by: str = "mean",
     crop_size: int | None = None,
+    parent_unit: str = "consensus",
 ):
     """``setup`` of an evaluation worker (once per process): an ``Evaluator`` on the
     dataset file (read at the same path on every machine), its perception memoised across
@@ -186,7 +197,7 @@ def evaluator_worker(
     return Evaluator(
         GraspDataset.open(dataset),
         make_backbone(backbone),
-        feature_config(locate_at, locate_by),
+        feature_config(locate_at, locate_by, parent_unit),
         perception_config(crop_size),
         progress=False,
         workers=learner_workers,
@@ -245,6 +256,7 @@ def run_evaluation(
         "locate_at": args.locate_at,
         "locate_by": args.locate_by,
         "crop_size": args.crop_size,
+        "parent_unit": args.parent_unit,
     }
     t0 = time.perf_counter()
     out = run_jobs(
@@ -259,6 +271,7 @@ def run_evaluation(
             learner_workers,
             args.locate_by,
             args.crop_size,
+            args.parent_unit,
         ),
         signature=signature,
         desc="folds",

@@ -55,6 +55,7 @@ VARIANTS: dict[str, dict] = {
     "conv3_fire6": {"roles": ("fire6", "fire8", "fire9")},
     "conv3_fire5": {"roles": ("fire5", "fire8", "fire9")},
     "vgg19": {"backbone": "vgg19"},
+    "consensus": {"parent_unit": "consensus"},
 }
 """Each idea as its change to the paper's method (the keys of ``evaluator``)."""
 
@@ -74,6 +75,8 @@ DESCRIPTION = {
     "conv3_fire6": "an earlier conv-3 role: fire6 (roles fire6/fire8/fire9)",
     "conv3_fire5": "an earlier, finer conv-3 role: fire5, stride 8 (fire5/fire8/fire9)",
     "vgg19": "the VGG-19 backbone (its default roles)",
+    "consensus": "each path starts at its conv-5 parent's unit weighted by the model's conv-5 "
+    "filters' agreement (parent_unit=consensus), not at the parent's max",
 }
 
 NOT_MEASURED = """Ideas of the issue not measured in this ablation (2 shared CPU cores): vgg19
@@ -88,7 +91,14 @@ PAPER_TABLE_I = {
 PAPER_TABLE_II = {"single_cm": 1.719, "clutter_failures": 2}
 
 
-RULE_KEYS = ("locate_by", "locate_top_fraction", "locate_edge_px", "anchor", "hand_anchor")
+RULE_KEYS = (
+    "locate_by",
+    "locate_top_fraction",
+    "locate_edge_px",
+    "anchor",
+    "hand_anchor",
+    "parent_unit",
+)
 """The variant keys that change only where features are located, or what is done with
 their votes (such variants share one run's traced paths: ``Tracer``'s ``also`` rules)."""
 
@@ -109,8 +119,10 @@ def describe(name: str) -> str:
 
 
 def _feature_config(variant: dict) -> FeatureConfig:
-    # Every idea is measured against the paper's method: anchoring only where asked.
-    return FeatureConfig(**({"anchor": False} | {k: variant[k] for k in RULE_KEYS if k in variant}))
+    # Every idea is measured against the paper's method: anchoring and the consensus parent
+    # only where asked.
+    paper = {"anchor": False, "parent_unit": "max"}
+    return FeatureConfig(**(paper | {k: variant[k] for k in RULE_KEYS if k in variant}))
 
 
 def evaluator(dataset: str, variant: dict, also_rules: tuple = ()) -> Evaluator:

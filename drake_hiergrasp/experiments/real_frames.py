@@ -195,7 +195,7 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
             print(f"learning the {t} model from {len(records)} records ...", flush=True)
             learner = FeatureLearner(
                 net,
-                feature_config(args.locate_at, args.locate_by),
+                feature_config(args.locate_at, args.locate_by, args.parent_unit),
                 perception_config(args.crop_size),
             )
             models[t] = learner.learn(records)

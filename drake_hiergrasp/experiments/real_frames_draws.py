@@ -96,7 +96,9 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
         return {"mean": float(np.mean(xs)), "min": float(np.min(xs)), "max": float(np.max(xs))}
 
     def within(d, cm=1.0):
-        shifts = [t["resolution_shift_cm"] for t in d["targets"] if t["resolution_shift_cm"]]
+        shifts = [
+            t["resolution_shift_cm"] for t in d["targets"] if t["resolution_shift_cm"] is not None
+        ]
         return sum(s <= cm for s in shifts) / len(shifts) if shifts else None
 
     summary = {

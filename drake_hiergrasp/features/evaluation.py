@@ -141,8 +141,9 @@ class Evaluator:
         return cv_summary(method, per_object, folds) | {"seconds": time.perf_counter() - t0}
 
     def clutter_model(self, method: str, grasp_type: str):
-        """``method``'s model from all single-object records of ``grasp_type`` (memoised)."""
-        key = (method, grasp_type)
+        """``method``'s model from all single-object records of ``grasp_type`` (memoised,
+        by the learning settings too: an ablation may change ``config`` between runs)."""
+        key = (method, grasp_type, repr(self.config), repr(self.perception))
         if key not in self._clutter_models:
             train = [self.record(i) for i in self.ds.select(grasp_type=grasp_type, split="single")]
             self._clutter_models[key] = self.learner().learn(train, method)

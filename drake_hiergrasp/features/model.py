@@ -76,6 +76,15 @@ class FeatureConfig:
     tips always; 'any', whichever anchor fits best (the object's table, top, near or far
     end, or the tips; before this option). Chosen on the development renders (see the
     README)."""
+    parent_unit: str = "consensus"
+    """Where a hierarchical feature's path starts at prediction: its conv-5 parent's unit
+    (``features.tracing.consensus_unit``). 'max': the parent filter's strongest unit in the
+    mask (the paper); 'consensus': where the mask may hold several objects
+    (``Segmentation.one_object`` False), the strongest unit of the parent's response
+    weighted by how much all the model's conv-5 filters respond there, so that the path
+    starts on the object the model's filters agree on, not on another that excites the
+    parent alone; on one object's mask, the max, as in learning (whose demonstrations
+    hold one object). Chosen on the development renders (see the README)."""
 
     def locate_rule(self) -> LocateRule:
         """The ``LocateRule`` of ``locate_by`` and its parameters."""

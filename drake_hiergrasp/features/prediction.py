@@ -27,7 +27,7 @@ from drake_hiergrasp.features.model import (
     table_rotation,
 )
 from drake_hiergrasp.features.plausibility import SanityConfig, object_points, sanity_check
-from drake_hiergrasp.features.tracing import Tracer, perceive_and_trace
+from drake_hiergrasp.features.tracing import PARENT_UNITS, Tracer, perceive_and_trace
 from drake_hiergrasp.perception.backbones import Backbone
 from drake_hiergrasp.perception.masked_cnn import Perception
 from drake_hiergrasp.sensing.frame import RgbdFrame
@@ -74,14 +74,19 @@ def locate_votes(model: GraspModel, backbone: Backbone, tracer: Tracer) -> dict[
 def _locate_votes(model: GraspModel, backbone: Backbone, tracer: Tracer) -> dict[str, list[Vote]]:
     check_backbone(model, backbone)
     R_CT = table_rotation(tracer.p)
+    consensus = parent_consensus(model, tracer.p.segmentation.one_object)
     tracer.prefetch(
-        [tracer.feature_end(tuple(f)) for em in model.effectors.values() for f in em.features]
+        [
+            tracer.feature_end(tuple(f), consensus)
+            for em in model.effectors.values()
+            for f in em.features
+        ]
     )
     votes = {}
     for e, em in model.effectors.items():
         found = []
         for f, offs in zip(em.features, em.offsets_T):
-            loc = tracer.locate_end(tracer.feature_end(tuple(f)))
+            loc = tracer.locate_end(tracer.feature_end(tuple(f), consensus))
             if loc.p_C is None or loc.response <= 0:
                 continue
             ok = np.isfinite(offs[:, 0])
@@ -90,6 +95,21 @@ def _locate_votes(model: GraspModel, backbone: Backbone, tracer: Tracer) -> dict
             )
         votes[e] = found
     return votes
+
+
+def parent_consensus(model: GraspModel, one_object: bool = False) -> tuple[int, ...]:
+    """The conv-5 filters whose agreement places the model's paths' parents
+    (``FeatureConfig.parent_unit``), or none (each parent at its own max unit): for 'max',
+    and where the perceived mask is known to hold one object (``one_object``:
+    ``Segmentation.one_object``), as the demonstrations did."""
+    rule = model.config.parent_unit
+    if rule not in PARENT_UNITS:
+        raise LearningError(
+            f"the model's parent_unit '{rule}' is unknown; use one of {PARENT_UNITS}"
+        )
+    if rule == "max" or one_object:
+        return ()
+    return tuple(int(f) for f in model.conv5)
 
 
 def grasp_points(model: GraspModel, votes: dict[str, list[Vote]]) -> dict[str, np.ndarray]:

@@ -16,7 +16,7 @@ forward and backward per step) kept to test the fast path against.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import cv2
@@ -95,6 +95,25 @@ def _argmax2d(a: torch.Tensor) -> tuple[Unit, float]:
     return (flat // w, flat % w), float(a.reshape(-1)[flat])
 
 
+PARENT_UNITS = ("max", "consensus")
+"""``FeatureConfig.parent_unit``: where a hierarchical feature's conv-5 parent is."""
+
+
+def consensus_unit(a5: torch.Tensor, f5: int, consensus: Sequence[int]) -> tuple[Unit, float]:
+    """The unit where conv-5 filter ``f5``'s path starts, given the conv-5 filters
+    ``consensus`` of a model (``FeatureConfig.parent_unit`` 'consensus'): the strongest unit
+    of ``a5[f5]`` (the masked conv-5 maps, (C, h, w)) weighted by the mean over
+    ``consensus`` of each filter's map divided by its own maximum, and ``f5``'s response
+    there. Without ``consensus``: ``f5``'s strongest unit (the paper). Where ``f5`` is one of
+    ``consensus``, the weight is positive wherever ``f5`` responds."""
+    if not consensus:
+        return _argmax2d(a5[f5])
+    maps = torch.stack([a5[f] / a5[f].max().clamp(min=1e-12) for f in consensus])
+    weight = maps.clamp(min=0).mean(0)
+    unit, _ = _argmax2d(a5[f5] * weight)
+    return unit, float(a5[f5][unit])
+
+
 class Tracer:
     """Traces hierarchical features on one perceived frame (memoised)."""
 
@@ -131,6 +150,7 @@ class Tracer:
         self._g3: dict = {}
         self._img: dict = {}
         self._ends: dict = {}
+        self._parents: dict = {}
         self._memo: dict = {}
         self._graph = None
         self._windowed = windowed.supports(backbone)
@@ -157,6 +177,16 @@ class Tracer:
     def conv5_max(self, f5: int) -> tuple[Unit, float]:
         """Max unit of conv-5 filter f5 (the map is already masked)."""
         return _argmax2d(self.a[self.i5][0, f5])
+
+    def parent_unit(self, f5: int, consensus: tuple[int, ...] = ()) -> tuple[Unit, float]:
+        """Where conv-5 filter f5's paths start (``consensus_unit``; memoised): its max unit
+        without ``consensus``."""
+        if not consensus:
+            return self.conv5_max(f5)
+        key = (f5, consensus)
+        if key not in self._parents:
+            self._parents[key] = consensus_unit(self.a[self.i5][0], f5, consensus)
+        return self._parents[key]
 
     def _engine(self) -> windowed.WindowedBackprop:
         """The kept forward pass for windowed back-propagation (built on first use)."""
@@ -191,27 +221,31 @@ class Tracer:
             g = g * (self.a[lower] > 0)
         return g[0]
 
-    def grad4(self, f5: int) -> torch.Tensor:
-        """G4 = d a5max / d conv-4 for conv-5 filter f5: (C4, h, w)."""
-        if f5 not in self._g4:
-            unit, _ = self.conv5_max(f5)
-            self._g4[f5] = self._local_grad(self.i4, self.i5, f5, unit)
-        return self._g4[f5]
+    def grad4(self, f5: int, consensus: tuple[int, ...] = ()) -> torch.Tensor:
+        """G4 = d a5 / d conv-4 at conv-5 filter f5's path start (``parent_unit``; its max
+        unit without ``consensus``): (C4, h, w)."""
+        unit, _ = self.parent_unit(f5, consensus)
+        key = (f5, unit)
+        if key not in self._g4:
+            self._g4[key] = self._local_grad(self.i4, self.i5, f5, unit)
+        return self._g4[key]
 
-    def conv4_max(self, f5: int, f4: int) -> tuple[Unit, float]:
+    def conv4_max(self, f5: int, f4: int, consensus: tuple[int, ...] = ()) -> tuple[Unit, float]:
         """g4max: the max gradient unit of conv-4 filter f4 in G4 of f5."""
-        return _argmax2d(self.grad4(f5)[f4])
+        return _argmax2d(self.grad4(f5, consensus)[f4])
 
-    def grad3(self, f5: int, f4: int) -> torch.Tensor:
+    def grad3(self, f5: int, f4: int, consensus: tuple[int, ...] = ()) -> torch.Tensor:
         """G3 = d g4max / d conv-3: (C3, h, w)."""
-        key = (f5, f4)
+        unit, _ = self.conv4_max(f5, f4, consensus)
+        key = (f4, unit)
         if key not in self._g3:
-            unit, _ = self.conv4_max(f5, f4)
             self._g3[key] = self._local_grad(self.i3, self.i4, f4, unit)
         return self._g3[key]
 
-    def conv3_max(self, f5: int, f4: int, f3: int) -> tuple[Unit, float]:
-        return _argmax2d(self.grad3(f5, f4)[f3])
+    def conv3_max(
+        self, f5: int, f4: int, f3: int, consensus: tuple[int, ...] = ()
+    ) -> tuple[Unit, float]:
+        return _argmax2d(self.grad3(f5, f4, consensus)[f3])
 
     # -- to the image ---------------------------------------------------------------------
     def _forward_graph(self):
@@ -329,25 +363,30 @@ class Tracer:
         self._wb = self._wb_top = None
 
     # -- whole features -------------------------------------------------------------------
-    def path_end(self, feature: tuple[int, ...]) -> tuple[int, int, Unit, float]:
+    def path_end(
+        self, feature: tuple[int, ...], consensus: tuple[int, ...] = ()
+    ) -> tuple[int, int, Unit, float]:
         """Where a hierarchical feature's single path ends: (stage, filter, unit, response);
-        the response is 0 where the path dies (no positive response). Memoised."""
-        end = self._ends.get(feature)
+        the response is 0 where the path dies (no positive response). The path starts at
+        its conv-5 parent's ``parent_unit`` (``consensus``: a model's conv-5 filters).
+        Memoised."""
+        key = (feature, consensus)
+        end = self._ends.get(key)
         if end is None:
-            end = self._ends[feature] = self._path_end(feature)
+            end = self._ends[key] = self._path_end(feature, consensus)
         return end
 
-    def _path_end(self, feature: tuple[int, ...]) -> tuple[int, int, Unit, float]:
+    def _path_end(self, feature: tuple[int, ...], consensus: tuple[int, ...]):
         f5 = feature[0]
-        unit, value = self.conv5_max(f5)
+        unit, value = self.parent_unit(f5, consensus)
         if value <= 0:
             return self.i5, f5, unit, 0.0
         stage, f = self.i5, f5
         if len(feature) >= 2:
-            unit, value = self.conv4_max(f5, feature[1])
+            unit, value = self.conv4_max(f5, feature[1], consensus)
             stage, f = self.i4, feature[1]
         if len(feature) == 3:
-            unit, value = self.conv3_max(f5, feature[1], feature[2])
+            unit, value = self.conv3_max(f5, feature[1], feature[2], consensus)
             stage, f = self.i3, feature[2]
         return stage, f, unit, max(value, 0.0)
 
@@ -356,13 +395,16 @@ class Tracer:
         unit, value = _argmax2d(self.a[stage][0, f])
         return stage, f, unit, max(value, 0.0)
 
-    def feature_end(self, feature: tuple[int, ...]) -> tuple[int, int, Unit, float]:
-        """``path_end`` of a hierarchical feature, or ``filter_end`` of an individual
-        filter's key (-layer, filter), as ``GraspModel`` stores them."""
+    def feature_end(
+        self, feature: tuple[int, ...], consensus: tuple[int, ...] = ()
+    ) -> tuple[int, int, Unit, float]:
+        """``path_end`` of a hierarchical feature (from its parent's ``parent_unit``), or
+        ``filter_end`` of an individual filter's key (-layer, filter), as ``GraspModel``
+        stores them."""
         if feature[0] < 0:
             stage = {-5: self.i5, -4: self.i4, -3: self.i3}[feature[0]]
             return self.filter_end(stage, feature[1])
-        return self.path_end(feature)
+        return self.path_end(feature, consensus)
 
     def locate_end(self, end: tuple[int, int, Unit, float]) -> Located:
         """Locates a path end (``path_end`` / ``filter_end``; memoised)."""
