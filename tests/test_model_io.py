@@ -26,3 +26,22 @@ def test_model_file_round_trip_and_errors(tmp_path, cylinder_model, squeezenet, 
         load_model(cut)
     with pytest.raises(ModelFileError, match="no model file"):
         load_model(tmp_path / "none.npz")
+
+
+def test_a_model_saved_before_the_scene_scale_keeps_its_input_size(tmp_path, cylinder_model):
+    """A file without ``perception.crop.scene_scale`` was learned with every input at
+    ``crop.size``: it loads with the scene scale off, a new file with its own."""
+    import json
+
+    path = save_model(cylinder_model, tmp_path / "cyl.npz")
+    assert (
+        load_model(path).perception.crop.scene_scale == cylinder_model.perception.crop.scene_scale
+    )
+    with np.load(path) as z:
+        arrays = {k: z[k] for k in z.files}
+    meta = json.loads(str(arrays["meta"]))
+    del meta["perception"]["crop"]["scene_scale"]
+    arrays["meta"] = np.array(json.dumps(meta))
+    old = tmp_path / "old.npz"
+    np.savez_compressed(old, **arrays)
+    assert load_model(old).perception.crop.scene_scale == 1.0

@@ -11,7 +11,7 @@ import torch
 from drake_hiergrasp.dataset.store import GraspDataset
 from drake_hiergrasp.errors import FrameError
 from drake_hiergrasp.perception.backbones import BackboneError, load_numpy_pickle
-from drake_hiergrasp.perception.masked_cnn import perceive
+from drake_hiergrasp.perception.masked_cnn import CropConfig, PerceptionConfig, perceive
 from drake_hiergrasp.perception.segmentation import (
     same_surface,
     segment_object,
@@ -83,6 +83,30 @@ def test_masked_forward_zeroes_responses_outside_the_mask(record, squeezenet):
     # Crop pixels map back onto the object in the frame.
     u, v = p.crop_to_frame(np.array([113.0, 113.0]))
     assert record.frame.label[int(v), int(u)] in (record.object_label, 0)
+
+
+def test_a_scene_is_seen_at_the_scale_of_one_object(small_dataset, squeezenet):
+    """With several object regions in the mask the input grows, so that the largest region
+    spans as many input pixels as in its own crop (``CropConfig.scene_scale``)."""
+    with GraspDataset.open(small_dataset) as ds:
+        r = ds[ds.select(split="clutter")[0]]
+    seg = segment_object(r.frame)
+    assert len(seg.objects) >= 2
+
+    def span(p, raw):  # the region's width in input pixels
+        cols = np.nonzero(raw.any(0))[0]
+        u = p.crop_to_frame(np.array([[0.0, 0.0], [1.0, 0.0]]))
+        return (cols[-1] - cols[0] + 1) / (u[1, 0] - u[0, 0])
+
+    alone = perceive(r.frame, squeezenet, segmentation=seg.with_object(0))
+    assert alone.x.shape[-1] == 227
+    scene = perceive(r.frame, squeezenet, segmentation=seg)
+    S = scene.x.shape[-1]
+    assert 227 < S <= 4 * 227 and scene.mask.shape == (S, S) and scene.points_C.shape[:2] == (S, S)
+    # One grid step of the crop's side (16 of about 100-200 pixels) apart at most.
+    assert span(scene, seg.objects[0]) == pytest.approx(span(alone, seg.objects[0]), rel=0.2)
+    fixed = PerceptionConfig(crop=CropConfig(scene_scale=1.0))
+    assert perceive(r.frame, squeezenet, fixed, segmentation=seg).x.shape[-1] == 227
 
 
 def test_segmentation_errors(record):

@@ -62,6 +62,13 @@ def parser(doc: str, prog: str | None = None) -> argparse.ArgumentParser:
         help="side of the network input in pixels (CropConfig.size; larger: finer features)",
     )
     p.add_argument(
+        "--scene-scale",
+        type=float,
+        default=None,
+        help="largest enlargement of the input where a mask holds several objects "
+        "(CropConfig.scene_scale; 1: every input is --crop-size)",
+    )
+    p.add_argument(
         "--out", type=Path, default=RESULTS, help=f"results folder (default: ./{RESULTS})"
     )
     return p
@@ -81,16 +88,15 @@ def feature_config(
     return FeatureConfig(locate_at=locate_at, locate_by=locate_by, parent_unit=parent_unit)
 
 
-def perception_config(crop_size: int | None = None):
-    """The ``PerceptionConfig`` of the experiments' options (``crop_size`` None: the
-    default crop)."""
+def perception_config(crop_size: int | None = None, scene_scale: float | None = None):
+    """The ``PerceptionConfig`` of the experiments' options (None: the default's)."""
     from drake_hiergrasp.perception.masked_cnn import CropConfig, PerceptionConfig
 
-    return (
-        PerceptionConfig()
-        if crop_size is None
-        else PerceptionConfig(crop=CropConfig(size=crop_size))
-    )
+    crop = {"size": crop_size, "scene_scale": scene_scale}
+    crop = {k: v for k, v in crop.items() if v is not None}
+    if crop.get("scene_scale", 1.0) < 1.0:
+        raise UsageError(f"--scene-scale {scene_scale}: must be at least 1 (1: off)")
+    return PerceptionConfig(crop=CropConfig(**crop)) if crop else PerceptionConfig()
 
 
 def argv_or_sys(argv: list[str] | None) -> list[str]:
@@ -142,7 +148,7 @@ def evaluator(args: argparse.Namespace):
         ds,
         make_backbone(args.backbone),
         feature_config(args.locate_at, args.locate_by, args.parent_unit),
-        perception_config(args.crop_size),
+        perception_config(args.crop_size, args.scene_scale),
     )
 
 
@@ -183,6 +189,7 @@ def evaluator_worker(
     locate_by: str = "mean",
     crop_size: int | None = None,
     parent_unit: str = "consensus",
+    scene_scale: float | None = None,
 ):
     """``setup`` of an evaluation worker (once per process): an ``Evaluator`` on the
     dataset file (read at the same path on every machine), its perception memoised across
@@ -198,7 +205,7 @@ def evaluator_worker(
         GraspDataset.open(dataset),
         make_backbone(backbone),
         feature_config(locate_at, locate_by, parent_unit),
-        perception_config(crop_size),
+        perception_config(crop_size, scene_scale),
         progress=False,
         workers=learner_workers,
     )
@@ -257,6 +264,7 @@ def run_evaluation(
         "locate_by": args.locate_by,
         "crop_size": args.crop_size,
         "parent_unit": args.parent_unit,
+        "scene_scale": args.scene_scale,
     }
     t0 = time.perf_counter()
     out = run_jobs(
@@ -272,6 +280,7 @@ def run_evaluation(
             args.locate_by,
             args.crop_size,
             args.parent_unit,
+            args.scene_scale,
         ),
         signature=signature,
         desc="folds",

@@ -56,6 +56,7 @@ VARIANTS: dict[str, dict] = {
     "conv3_fire5": {"roles": ("fire5", "fire8", "fire9")},
     "vgg19": {"backbone": "vgg19"},
     "consensus": {"parent_unit": "consensus"},
+    "scene_scale": {"scene_scale": 4.0},
 }
 """Each idea as its change to the paper's method (the keys of ``evaluator``)."""
 
@@ -77,6 +78,8 @@ DESCRIPTION = {
     "vgg19": "the VGG-19 backbone (its default roles)",
     "consensus": "each path starts at its conv-5 parent's unit weighted by the model's conv-5 "
     "filters' agreement (parent_unit=consensus), not at the parent's max",
+    "scene_scale": "a mask of several objects seen at one object's scale: the input enlarged "
+    "up to 4x (CropConfig.scene_scale), not always 227 px",
 }
 
 NOT_MEASURED = """Ideas of the issue not measured in this ablation (2 shared CPU cores): vgg19
@@ -129,7 +132,10 @@ def evaluator(dataset: str, variant: dict, also_rules: tuple = ()) -> Evaluator:
     """The ``Evaluator`` of ``dataset`` with one ``VARIANTS`` entry applied."""
     torch.set_num_threads(2)
     net = make_backbone(variant.get("backbone", "squeezenet1_1"), roles=variant.get("roles"))
-    crop = CropConfig(size=variant.get("crop_size", CropConfig.size))
+    # The paper's input is always one size: the scene scale only where asked.
+    crop = CropConfig(
+        size=variant.get("crop_size", CropConfig.size), scene_scale=variant.get("scene_scale", 1.0)
+    )
     return Evaluator(
         GraspDataset.open(dataset),
         net,

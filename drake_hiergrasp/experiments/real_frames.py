@@ -196,7 +196,7 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
             learner = FeatureLearner(
                 net,
                 feature_config(args.locate_at, args.locate_by, args.parent_unit),
-                perception_config(args.crop_size),
+                perception_config(args.crop_size, args.scene_scale),
             )
             models[t] = learner.learn(records)
         return models

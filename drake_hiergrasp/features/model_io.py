@@ -412,7 +412,11 @@ def _model_from(path: Path, meta: dict, arrays: dict, backbone: str | None) -> G
         c.get(pc, "segmentation", "perception.segmentation"),
         "perception.segmentation",
     )
-    crop = c.dataclass_(CropConfig, c.get(pc, "crop", "perception.crop"), "perception.crop")
+    crop_d = c.get(pc, "crop", "perception.crop")
+    if isinstance(crop_d, dict) and "scene_scale" not in crop_d:
+        # Saved before CropConfig.scene_scale: such a model saw every mask at ``size``.
+        crop_d = crop_d | {"scene_scale": 1.0}
+    crop = c.dataclass_(CropConfig, crop_d, "perception.crop")
     unknown = sorted(set(pc) - {"segmentation", "crop", "working_width"})
     if unknown:
         c.fail(f"perception.{unknown[0]}", "is not a known field")

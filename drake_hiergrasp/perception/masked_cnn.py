@@ -39,6 +39,11 @@ class CropConfig:
     min_side: int = 96
     """Smallest crop side in frame pixels of an image 640 pixels wide, scaled with the
     image's width (tiny objects are not blown up beyond this)."""
+    scene_scale: float = 4.0
+    """Where the mask holds several object regions (a whole table top), the input grows
+    beyond ``size`` so that the largest region spans as many input pixels as it would
+    alone, by at most this factor (1: the input is always ``size``): the network sees the
+    objects of a scene at the scale it learned them at, one object per crop."""
 
 
 @dataclass
@@ -94,26 +99,48 @@ class Perception:
         return (uv1 @ Ainv.T)[..., :2]
 
 
-def crop_transform(mask: np.ndarray, config: CropConfig) -> np.ndarray:
-    """The (2, 3) affine map frame → crop for a square around the mask."""
-    r0, r1, c0, c1 = mask_bounds(mask)
+def _crop_side(bounds, width: int, config: CropConfig) -> tuple[float, float, float]:
+    """The crop's side (frame pixels, before the grid) and centre (u, v) around a mask's
+    ``bounds`` (``mask_bounds``) in a frame ``width`` pixels wide."""
+    r0, r1, c0, c1 = bounds
     if r1 == 0:
         raise FrameError("the object mask is empty: nothing to crop around")
     r1, c1 = r1 - 1, c1 - 1  # the last row and column
     side = max(r1 - r0 + 1, c1 - c0 + 1)
+    side = max(side * (1 + 2 * config.margin), config.min_side * width / 640)
+    return side, (c0 + c1) / 2, (r0 + r1) / 2
+
+
+def input_size(seg: Segmentation, config: CropConfig) -> int:
+    """Side of the network input for ``seg`` (``CropConfig.scene_scale``): ``config.size``,
+    or more where the mask holds several object regions, so that the largest region is
+    as many input pixels across as its own crop would make it."""
+    if config.scene_scale <= 1 or len(seg.objects) < 2:
+        return config.size
+    width = seg.mask.shape[1]
+    whole, _, _ = _crop_side(mask_bounds(seg.mask), width, config)
+    # The largest region's own mask: its pixels dilated by the segmentation's radius.
+    r0, r1, c0, c1 = mask_bounds(seg.objects[0])
+    r, h = seg.dilation, seg.mask.shape[0]
+    dilated = (max(r0 - r, 0), min(r1 + r, h), max(c0 - r, 0), min(c1 + r, width))
+    alone, _, _ = _crop_side(dilated, width, config)
+    return int(round(config.size * float(np.clip(whole / alone, 1.0, config.scene_scale))))
+
+
+def crop_transform(mask: np.ndarray, config: CropConfig, size: int | None = None) -> np.ndarray:
+    """The (2, 3) affine map frame → crop for a square around the mask, ``size`` input
+    pixels across (default ``config.size``)."""
+    S = config.size if size is None else int(size)
+    side, cu, cv = _crop_side(mask_bounds(mask), mask.shape[1], config)
     scale = mask.shape[1] / 640
-    side = max(side * (1 + 2 * config.margin), config.min_side * scale)
-    cu, cv = (c0 + c1) / 2, (r0 + r1) / 2
     if config.quantum > 0:
         # On a grid, a mask that changes by a pixel or two gives the same crop.
         q = config.quantum * scale
         side = np.ceil(side / q) * q
         cu, cv = np.round(cu / q) * q, np.round(cv / q) * q
-    s = config.size / side
+    s = S / side
     # Pixel centres: crop pixel j covers frame u = cu + (j + 0.5 - S/2) / s - 0.5.
-    return np.array(
-        [[s, 0, config.size / 2 - 0.5 - s * cu], [0, s, config.size / 2 - 0.5 - s * cv]]
-    )
+    return np.array([[s, 0, S / 2 - 0.5 - s * cu], [0, s, S / 2 - 0.5 - s * cv]])
 
 
 def perceive(
@@ -129,8 +156,8 @@ def perceive(
     stages' outputs by stage index (for a caller that keeps more of the pass)."""
     config = config or PerceptionConfig()
     seg = segmentation or segment_object(frame, config.segmentation)
-    A = crop_transform(seg.mask, config.crop)
-    S = config.crop.size
+    S = input_size(seg, config.crop)
+    A = crop_transform(seg.mask, config.crop, S)
     color = cv2.warpAffine(
         frame.color,
         A,
