@@ -703,9 +703,9 @@ def _read_mask(path: Path, label: int | None) -> np.ndarray:
 )
 @click.option(
     "--contact/--no-contact",
-    default=True,
-    help="Slide the grasp along its thumb-index line onto the object's observed surface "
-    "(default); --no-contact: the grasp as the features voted it.",
+    default=False,
+    help="Slide the grasp along its thumb-index line onto the object's observed surface; "
+    "--no-contact (default): the grasp as the features voted and the anchoring placed it.",
 )
 @click.option(
     "--anchor/--no-anchor",

@@ -22,7 +22,7 @@ for t in cuboid cylinder; do
 done
 $P experiments/real_frames.py --workers 2
 $P experiments/real_frames.py --dataset data/dev_s31.h5 --stem real_frames_renders_s31 --no-pictures --workers 2
-$P experiments/real_frames.py --workers 2 --contact off --no-pictures --models-dir data/models_real2 --stem real_frames_no_contact
+$P experiments/real_frames.py --workers 2 --contact on --no-pictures --models-dir data/models_real2 --stem real_frames_contact
 $P experiments/real_frames.py --with-real-demos --stem real_frames_real_demos --workers 2 --no-pictures
 $P experiments/cross_validation.py --dataset data/r2_grasps_paper.h5
 # The realistic renders' Table I: its own folder, then renamed (as its file's header says).

@@ -145,10 +145,10 @@ def test_far_anchor_is_left_alone_and_near_one_taken_whole():
         assert out.points_C[k][1] == pytest.approx(truth[k][1], abs=0.004)
 
 
-def test_a_far_anchor_of_the_only_object_moves_the_point_by_the_limit():
+def test_a_far_anchor_of_the_only_object_takes_the_point_all_the_way():
     """With ``one_object`` (the frame's only region, or a mask target's) a point 1.5 and 2.5
-    times ``max_shift`` from its anchor moves ``max_shift`` toward it; in clutter it fades
-    (by half at 1.5 times, not at all at 2.5 times)."""
+    times ``max_shift`` from its anchor goes all the way to it, wherever the vote put it;
+    in clutter the move fades (by half at 1.5 times, not at all at 2.5 times)."""
     a = learn_anchors(_demos(BOXES))
     ext, truth = box(0.10, 0.06, 0.12, 0.0)
     L = a.config.max_shift
@@ -159,7 +159,7 @@ def test_a_far_anchor_of_the_only_object_moves_the_point_by_the_limit():
         clutter = anchor_grasp(voted, ext, a).points_C
         for k in ("thumb_tip", "index_tip"):
             d = voted[k][1] - truth[k][1]  # how far the anchor is, about k_far * L
-            assert voted[k][1] - alone[k][1] == pytest.approx(L, abs=1e-4)
+            assert alone[k][1] == pytest.approx(truth[k][1], abs=0.004)
             assert voted[k][1] - clutter[k][1] == pytest.approx(fade * d, abs=0.006)
 
 
@@ -334,3 +334,24 @@ def test_stray_pixels_trailing_from_a_box_do_not_turn_its_footprint_sides():
         u, _ = footprint_sides(e)
         off = np.degrees(np.arctan2(u[1], u[0]) - yaw) % 90
         assert min(off, 90 - off) < 2.0, off
+
+
+def test_the_footprint_angle_is_the_boxes_however_its_points_are_sampled():
+    """Twenty samplings of one box's top and seen face (as cameras at other resolutions give
+    them: 400 or 1,500 points, 2 mm of noise): the angle of least averaged area is the box's
+    within 2.5 deg every time and 1 deg on average; the average over nearby angles does not
+    move the minimum of a rectangle's area, which is symmetric about it."""
+    from drake_hiergrasp.features.anchoring import footprint_angle
+
+    rng = np.random.default_rng(11)
+    yaw = np.radians(25.0)
+    R = np.array([[np.cos(yaw), -np.sin(yaw)], [np.sin(yaw), np.cos(yaw)]])
+    off = []
+    for i in range(20):
+        n = 400 if i % 2 else 1500
+        top = rng.uniform([-0.055, -0.025], [0.055, 0.025], (n, 2))
+        front = np.column_stack([rng.uniform(-0.055, 0.055, n // 2), np.full(n // 2, -0.025)])
+        xy = np.concatenate([top, front]) @ R.T + rng.normal(0, 0.002, (n + n // 2, 2))
+        d = (np.degrees(footprint_angle(xy.astype(np.float32))) - 25.0) % 90
+        off.append(min(d, 90 - d))
+    assert max(off) < 2.5 and np.mean(off) < 1.0, off

@@ -64,7 +64,7 @@ def marked_targets() -> dict:
 
 
 def frames_worker(
-    model_files: dict, backbone: str, targets: list, root: str, contact: bool = True
+    model_files: dict, backbone: str, targets: list, root: str, contact: bool = False
 ) -> dict:
     """``setup`` of a real-frame worker (once per process): the backbone, the models (their
     ``.npz`` bytes) and the targets by frame; the frames are read from ``root``;
@@ -147,10 +147,10 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
     p.add_argument(
         "--contact",
         choices=("on", "off"),
-        default="on",
+        default="off",
         help="slide each grasp along its thumb-index line onto the object's observed "
-        "surface (features.contact; default on, chosen on the development sources; off: "
-        "the grasp as the features voted it)",
+        "surface (features.contact; default off, chosen on the development sources: "
+        "the grasp as the features voted and the anchoring placed it)",
     )
     add_runner_options(p, workers=0)
     p.add_argument(

@@ -13,9 +13,10 @@ demonstrated point's offset from a few anchors of the object's extent along that
 near end, centre and far end; for ``up``: the table, the object's top, or a fraction of the
 top's height) and keeps, per end effector and axis, the anchor whose offset varied least
 over the demonstrations, with the median offset. At test time (``anchor_grasp``) each voted
-point is moved along each axis to that anchor plus that offset, by at most
-``AnchorConfig.max_shift``; where the frame holds other objects, an anchor farther away is
-likely another object's, and the move fades to none at twice that. Where turning the
+point is moved along each axis to that anchor plus that offset: all the way where the
+object is known to be the frame's only one (or a mask target's), else by at most
+``AnchorConfig.max_shift`` in full; where the frame holds other objects, an anchor farther
+away is likely another object's, and the move fades to none at twice that. Where turning the
 demonstrations' grasp lines onto the nearest side of the object's footprint made their
 offsets more consistent (boxes), the voted line is first turned onto the nearest side too.
 
@@ -74,10 +75,10 @@ class AnchorConfig:
     min_points: int = 50
     """Fewer object points than this: the grasp is left as voted."""
     max_shift: float = 0.04
-    """A tip is moved all the way to its anchor along an axis when that is at most this far
-    (m); farther, by this much toward it when the perception saw one object (a scene of
-    one, or a mask target's), else (clutter: the extent measured is less likely the
-    grasped object's) by less, to none at twice this distance."""
+    """Where the perception saw more than one object (clutter: the extent measured is less
+    likely the grasped object's), a tip is moved all the way to its anchor along an axis
+    when that is at most this far (m), and farther by less, to none at twice this distance.
+    Where it saw one (a scene of one, or a mask target's) the tip goes all the way."""
     hand_max_shift: float = 0.10
     """The same for the hand frame (m), except along an axis where it follows the tips:
     they are the grasp's own, already anchored, so the hand goes all the way there."""
@@ -212,9 +213,9 @@ def grasp_axes(points: dict[str, np.ndarray], up: np.ndarray):
 
 
 def footprint_sides(ext: _Extent) -> tuple[np.ndarray, np.ndarray]:
-    """The two horizontal directions of the sides of the object's footprint: the smallest
-    enclosing rectangle on the table of its points, once the points that stand apart from
-    their neighbours are dropped (``inlying_points``).
+    """The two horizontal directions of the sides of the object's footprint: the enclosing
+    rectangle on the table of its points of least area (``footprint_angle``), once the
+    points that stand apart from their neighbours are dropped (``inlying_points``).
 
     The rectangle is set by the extreme points, so a few stray depth pixels turn it: on the
     development real frames (m2t2_real) a streak of mixed pixels trailing from a box's edge
@@ -231,9 +232,41 @@ def footprint_sides(ext: _Extent) -> tuple[np.ndarray, np.ndarray]:
     b = np.cross(up, a)
     pts = inlying_points(ext.points)
     xy = np.stack([pts @ a, pts @ b], 1).astype(np.float32)
-    angle = np.radians(cv2.minAreaRect(xy)[2])
+    angle = footprint_angle(xy)
     u = np.cos(angle) * a + np.sin(angle) * b
     return u, np.cross(up, u)
+
+
+FOOTPRINT_STEP_DEG = 0.25
+FOOTPRINT_SMOOTH_DEG = 10.0
+"""``footprint_angle``: the rectangle's area is sampled every ``FOOTPRINT_STEP_DEG`` and
+averaged over +-``FOOTPRINT_SMOOTH_DEG`` before its minimum is taken. Chosen on the 11
+boxes of the development real sources, the angle's change between 1280x720 and 640x360:
+mean 1.33, max 2.65 deg with ``cv2.minAreaRect``;
+averaged over +-3 deg 0.77 / 2.0; +-6 0.57 / 2.0; +-10 0.41 / 0.75. For a rectangle the
+area is symmetric about its minimum, so the average leaves that where it is."""
+
+
+def footprint_angle(xy: np.ndarray) -> float:
+    """The angle (radians, in [0, pi/2)) of the sides of the rectangle of least area round
+    the points ``xy`` (N, 2), the area first averaged over nearby angles.
+
+    The smallest enclosing rectangle (``cv2.minAreaRect``) lies along one edge of the
+    points' hull, so where two edges give nearly the same area a point or two decides
+    between them: on the development real frames the fruit snacks box of m2t2_real/02
+    turned 2.3 deg between 1280x720 and 640x360, its grasp 1.0 cm. Averaged, the area is
+    a smooth function of the angle whose minimum moves little with the hull (paper-like
+    development renders: Table I unchanged to 0.01 cm)."""
+    hull = cv2.convexHull(np.asarray(xy, np.float32)).reshape(-1, 2).astype(float)
+    theta = np.radians(np.arange(0.0, 90.0, FOOTPRINT_STEP_DEG))
+    c, s = np.cos(theta), np.sin(theta)
+    x = hull[:, :1] * c + hull[:, 1:] * s  # (hull, angles): along u
+    y = -hull[:, :1] * s + hull[:, 1:] * c  # along up x u
+    area = np.ptp(x, axis=0) * np.ptp(y, axis=0)
+    k = int(round(FOOTPRINT_SMOOTH_DEG / FOOTPRINT_STEP_DEG))
+    padded = np.concatenate([area[-k:], area, area[:k]])  # the area's period is 90 deg
+    smooth = np.convolve(padded, np.ones(2 * k + 1) / (2 * k + 1), mode="valid")
+    return float(theta[int(np.argmin(smooth))])
 
 
 OUTLIER_NEIGHBOURS = 20
@@ -437,13 +470,20 @@ def anchor_grasp(
     """Moves the voted ``points`` onto the object's extent ``ext`` as ``anchors`` say
     (see the module docstring); leaves them as voted, with the reason, when the object
     has too few points or the grasp has no axes. ``one_object``: ``ext`` is known to be
-    the grasped object's (the frame's only object region, or a mask target's), so an anchor
-    farther than the limit moves a point by the limit toward it; otherwise the move fades
-    (clutter).
+    the grasped object's (the frame's only object region, or a mask target's), so every
+    point goes all the way to its anchor; otherwise an anchor farther than the limit moves
+    it less, to nothing at twice the limit (clutter).
 
     (The fade made the grasp jump with the extent: at 1.5 times the limit, a centimetre
     more to the anchor moved a tip 1.5 cm less; on the m2t2_real targets, half-resolution
-    shifts of 2.5-3.3 cm on cylinders whose voted tips sat mid-object.)"""
+    shifts of 2.5-3.3 cm on cylinders whose voted tips sat mid-object. A move clipped at the
+    limit passed the vote's own jitter through instead: m2t2_real/01's Cheez-It box, 15.6 cm
+    across its grasp line, had its thumb voted 6.5 cm from the near face, and the 1.1 cm
+    its vote moved between 1280x720 and 640x360 moved the grasp. All the way, the tips sit
+    where the extent says at both resolutions; development real sources (the contact step
+    off): half-resolution shift median 0.17 -> 0.16 cm, max 1.17 -> 0.77 cm, one of 11 boxes
+    less plausible (m2t2_real/02's fruit snacks box, 3 cm thin, its thumb now at the corner); realistic development renders, Table
+    I cuboids 0.72 / 0.83 / 1.58 -> 0.54 / 0.68 / 1.51 cm; paper-like renders unchanged.)"""
     zero = {k: np.zeros(3) for k in points}
     if ext is None:
         return Anchored(dict(points), zero, False, "too few object points above the table")
@@ -474,8 +514,8 @@ def anchor_grasp(
         d = _target(rules[n], n, values, tips) - _coordinate(p, n, axes, ext)
         if rules[n][0] == TIPS:  # the grasp's own (anchored) tips: always this object's
             return d * axes[n]
-        if one_object:
-            return float(np.clip(d, -limit, limit)) * axes[n]
+        if one_object:  # the extent is this object's: all the way
+            return d * axes[n]
         # An anchor farther than the limit is less and less likely this object's
         # (clutter): the move fades to nothing at twice the limit.
         return float(np.clip(2 - abs(d) / limit, 0, 1)) * d * axes[n]

@@ -34,8 +34,14 @@ class ContactConfig:
     front tip then sits at the silhouette's edge), not only through its seen surface."""
 
 
-DEFAULT_CONTACT = ContactConfig()
-"""The contact step as ``grasp_in_scene`` and the real-frame benchmark run it by default."""
+DEFAULT_CONTACT: ContactConfig | None = None
+"""The contact step as ``grasp_in_scene``, ``hiergrasp predict`` and the real-frame
+benchmark run it by default: off. Once the anchoring moves a single object's tips all the
+way onto its extent (``features.anchoring``), the step no longer made grasps plausible
+(development real sources: 10 of 11 boxes and 9 of 9 cylinders with and without it) but
+moved them with the resolution: where the thumb-index line grazes a seen face the entry it
+finds jumps (half-resolution shift max 1.09 cm with the step, 0.77 without; the yellow
+cups 0.4 cm). ``ContactConfig()`` turns it on."""
 
 
 @dataclass(frozen=True)

@@ -139,10 +139,10 @@ def grasp_in_scene(
     object region on the table is scored and the features choose (``choose_object``).
     With several models (one per grasp type) the type whose conv-5 features respond most
     on the object is used. Frame problems (no table, nothing at the target) raise
-    ``FrameError``; a prediction that finds no grasp is returned with its reason. The grasp
-    is then slid along its thumb-index line onto the object's observed surface
-    (``features.contact.touch_surface``; ``SceneGrasp.shift`` says how far; ``contact=None``:
-    the grasp as the features voted it)."""
+    ``FrameError``; a prediction that finds no grasp is returned with its reason. With a
+    ``contact`` configuration (off by default, ``features.contact.DEFAULT_CONTACT``) the
+    grasp is then slid along its thumb-index line onto the object's observed surface
+    (``features.contact.touch_surface``; ``SceneGrasp.shift`` says how far)."""
     frame, s = working_frame(frame, models[0].perception.working_width)
     if target is not None:
         target = target.scaled(s, frame.depth.shape)
