@@ -478,7 +478,7 @@ def anchor_grasp(
     more to the anchor moved a tip 1.5 cm less; on the m2t2_real targets, half-resolution
     shifts of 2.5-3.3 cm on cylinders whose voted tips sat mid-object. A move clipped at the
     limit passed the vote's own jitter through instead: m2t2_real/01's Cheez-It box, 15.6 cm
-    across its grasp line, had its thumb voted 6.5 cm from the near face, and the 1.1 cm
+    across its grasp line, had its thumb voted about 7 cm from the near face, and the 1.1 cm
     its vote moved between 1280x720 and 640x360 moved the grasp. All the way, the tips sit
     where the extent says at both resolutions; development real sources (the contact step
     off): half-resolution shift median 0.17 -> 0.16 cm, max 1.17 -> 0.77 cm, one of 11 boxes
