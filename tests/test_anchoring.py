@@ -11,7 +11,9 @@ from drake_hiergrasp.features.anchoring import (
     Anchors,
     _Extent,
     anchor_grasp,
+    depth_parts,
     footprint_sides,
+    footprint_size,
     learn_anchors,
 )
 
@@ -237,6 +239,7 @@ def test_anchors_survive_the_model_file(tmp_path):
     assert isinstance(back, Anchors) and back.snap == a.snap
     assert back.rules == {k: {n: tuple(r) for n, r in v.items()} for k, v in a.rules.items()}
     assert back.config == AnchorConfig()
+    assert back.max_size == pytest.approx(a.max_size)
 
     def damage(meta):
         meta["anchors"]["rules"]["thumb_tip"]["side"] = ["corner", 0.01]
@@ -355,3 +358,32 @@ def test_the_footprint_angle_is_the_boxes_however_its_points_are_sampled():
         d = (np.degrees(footprint_angle(xy.astype(np.float32))) - 25.0) % 90
         off.append(min(d, 90 - d))
     assert max(off) < 2.5 and np.mean(off) < 1.0, off
+
+
+def test_the_largest_demonstrated_footprint_is_learned():
+    """``Anchors.max_size``: the longest footprint side among the demonstrated boxes (the
+    13 cm one), measured between the points' 2 % quantiles."""
+    a = learn_anchors(_demos(BOXES))
+    assert a.max_size == pytest.approx(0.13, abs=0.006)
+    ext, _ = box(0.20, 0.06, 0.12, 0.4)
+    assert footprint_size(ext) == pytest.approx(0.20, abs=0.01)
+
+
+def test_touching_objects_in_one_region_are_split_at_their_depth_edge():
+    """A ball standing in front of a box, touching it in the image: one region above the
+    table, two parts where the depth jumps; a sloped face (2 mm a pixel) stays whole."""
+    rows, cols = np.mgrid[0:120, 0:160]
+    depth = np.full((120, 160), 1.2, np.float32)  # the table, outside the mask
+    box_px = (rows >= 20) & (rows < 90) & (cols >= 30) & (cols < 90)
+    ball_px = (rows - 70) ** 2 + (cols - 105) ** 2 < 18**2
+    depth[box_px] = 0.80 + 0.002 * (rows[box_px] - 20)  # the box's face, sloped
+    depth[ball_px] = 0.72
+    parts = depth_parts(depth, box_px | ball_px)
+    assert len(parts) == 2
+    for truth in (box_px & ~ball_px, ball_px):
+        best = max(parts, key=lambda m: (m & truth).sum() / (m | truth).sum())
+        assert (best & truth).sum() / (best | truth).sum() > 0.8  # less its rim
+    assert len(depth_parts(depth, box_px)) == 1
+    tiny = np.zeros_like(box_px)
+    tiny[5:10, 5:10] = True
+    assert [m.sum() for m in depth_parts(depth, tiny)] == [25]  # too small to split: as given

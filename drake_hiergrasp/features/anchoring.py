@@ -99,6 +99,10 @@ class Anchors:
     its left; grasp x, y, side x, y), where those picked the footprint side of every demonstration's grasp line; the
     footprint side a prediction snaps to is then the one nearest them, not the voted line's.
     None: the voted line picks."""
+    max_size: float | None = None
+    """The longest footprint side among the demonstrated objects (m, ``footprint_size``):
+    where the frame may hold several objects, a region more than ``SPLIT_SIZE_RATIO`` times
+    this is split at its depth edges (``depth_parts``). None (older models): never split."""
 
     def to_json(self) -> dict:
         return {
@@ -109,6 +113,7 @@ class Anchors:
             "direction": None if self.direction is None else [float(x) for x in self.direction],
             "config": asdict(self.config),
             "spread": self.spread,
+            "max_size": None if self.max_size is None else float(self.max_size),
         }
 
 
@@ -153,7 +158,8 @@ def object_extent(
     config: AnchorConfig,
 ) -> _Extent | None:
     """The object region nearest ``near_C`` (its points above the table), or None when it
-    has fewer than ``config.min_points`` points."""
+    has fewer than ``config.min_points`` points. ``near_C``: a point (3,), or several (k, 3),
+    whose distances to a region's nearest point are summed."""
     best, best_d = None, np.inf
     for mask in regions:
         P = object_points(depth, K, mask, limit=8000)
@@ -163,7 +169,9 @@ def object_extent(
         keep = h > config.min_height
         if keep.sum() < config.min_points:
             continue
-        d = float(np.sqrt(((P[keep] - near_C) ** 2).sum(1).min()))
+        d = sum(
+            float(np.sqrt(((P[keep] - q) ** 2).sum(1).min())) for q in np.reshape(near_C, (-1, 3))
+        )
         if d < best_d:
             best, best_d = (P[keep], h[keep]), d
     if best is None:
@@ -174,22 +182,89 @@ def object_extent(
 
 
 def perceived_extent(
-    perception: Perception, near_C: np.ndarray, config: AnchorConfig | None = None
+    perception: Perception,
+    near_C: np.ndarray,
+    config: AnchorConfig | None = None,
+    max_size: float | None = None,
+    tips_C: np.ndarray | None = None,
 ) -> _Extent | None:
-    """``object_extent`` of a perceived frame's object regions (its segmentation's)."""
+    """``object_extent`` of a perceived frame's object regions (its segmentation's).
+
+    Where the frame may hold several objects (``Segmentation.one_object`` False) and the
+    region nearest ``near_C`` has a footprint over ``SPLIT_SIZE_RATIO`` times ``max_size``
+    (the demonstrated objects' largest), it is taken to hold touching objects: it is split
+    at its depth edges (``depth_parts``) and the part nearest the voted tips ``tips_C``
+    (2, 3) is the extent (the tips' midpoint lies inside the object, as far from it as
+    from a neighbour that touches it; the tips lie on it)."""
     seg, f = perception.segmentation, perception.frame
+    config = config or AnchorConfig()
     regions = seg.objects or [seg.raw_mask]
-    return object_extent(f.depth, f.K, regions, seg.plane_C, near_C, config or AnchorConfig())
+    ext = object_extent(f.depth, f.K, regions, seg.plane_C, near_C, config)
+    if ext is None or seg.one_object or max_size is None:
+        return ext
+    if footprint_size(ext) <= SPLIT_SIZE_RATIO * max_size:
+        return ext
+    parts = [p for m in regions for p in depth_parts(f.depth, m)]
+    near = near_C if tips_C is None else tips_C
+    return object_extent(f.depth, f.K, parts, seg.plane_C, near, config) or ext
+
+
+SPLIT_SIZE_RATIO = 1.25
+SPLIT_DEPTH_JUMP = 0.01
+"""``perceived_extent`` splits a region whose footprint is over ``SPLIT_SIZE_RATIO`` times
+the demonstrated objects' largest, at neighbouring pixels whose depths differ by more than
+``SPLIT_DEPTH_JUMP`` (m). In the clutter scenes a distractor may touch the target, and the
+two are then one region: its far end, its centre and its footprint's sides were partly the
+distractor's, and the anchoring moved the tips there (the right object chosen, the
+grasp 5-17 cm off). Where no distractor touches, the region is the object's size and is
+used whole, so a single object's noisy depth (the realistic renders) is never split.
+Chosen on the paper-like development renders' clutter scenes (seeds 31-33, 72 scenes):
+failed cases with the object chosen first 3 -> 1 (of the targets' regions, 24 were over
+1.1 times the largest demonstrated footprint, the merged ones 1.15-2.1 times; 1.1 and
+1.25 gave the same), with the whole scene in one mask 9 -> 8; realistic development
+renders' Table I unchanged. The split part nearest the voted tips is taken, not the one
+nearest their midpoint, which lies inside the object, as near a touching neighbour as
+its own surface (a can's grasp moved onto the ball touching it)."""
+
+
+def depth_parts(depth: np.ndarray, mask: np.ndarray, min_pixels: int = 100) -> list[np.ndarray]:
+    """``mask`` split into the parts its depth edges (a jump over ``SPLIT_DEPTH_JUMP``
+    between neighbouring pixels) and a pixel's erosion separate: touching objects meet at
+    an edge of the view where one stands in front of the other. Parts under
+    ``min_pixels`` are dropped; none left: ``[mask]``."""
+    d = np.where(np.isfinite(depth) & mask, depth, np.nan).astype(np.float32)
+    edge = ~np.isfinite(d)
+    for dy, dx in ((0, 1), (1, 0), (1, 1), (1, -1)):
+        a = d[max(dy, 0) :, max(dx, 0) : d.shape[1] + min(dx, 0)]
+        b = d[: d.shape[0] - dy, max(-dx, 0) : d.shape[1] - max(dx, 0)]
+        with np.errstate(invalid="ignore"):
+            jump = np.abs(a - b) > SPLIT_DEPTH_JUMP
+        edge[max(dy, 0) :, max(dx, 0) : d.shape[1] + min(dx, 0)] |= jump
+        edge[: d.shape[0] - dy, max(-dx, 0) : d.shape[1] - max(dx, 0)] |= jump
+    inside = cv2.erode((mask & ~edge).astype(np.uint8), np.ones((3, 3), np.uint8))
+    n, labels = cv2.connectedComponents(inside, connectivity=4)
+    parts = [labels == i for i in range(1, n)]
+    parts = [p for p in parts if p.sum() >= min_pixels]
+    return parts or [mask]
+
+
+def footprint_size(ext: _Extent, quantile: float = AnchorConfig.quantile) -> float:
+    """The longer side (m) of the object's footprint (``footprint_sides``), between its
+    points' ``quantile`` and 1 - ``quantile`` along each side."""
+    return float(
+        max(np.diff(np.quantile(ext.points @ a, [quantile, 1 - quantile]))[0] for a in ext.sides)
+    )
 
 
 def anchor_perceived(
     points: dict[str, np.ndarray], perception: Perception, anchors: Anchors
 ) -> Anchored:
     """``anchor_grasp`` on the perceived object nearest the voted tips' midpoint, its
-    extent measured as ``anchors`` were learned (``Anchors.config``); ``one_object`` as
-    the segmentation says (``Segmentation.one_object``)."""
+    extent measured as ``anchors`` were learned (``Anchors.config``, ``perceived_extent``);
+    ``one_object`` as the segmentation says (``Segmentation.one_object``)."""
     mid = (points["thumb_tip"] + points["index_tip"]) / 2
-    ext = perceived_extent(perception, mid, anchors.config)
+    tips = np.stack([points["thumb_tip"], points["index_tip"]])
+    ext = perceived_extent(perception, mid, anchors.config, anchors.max_size, tips)
     return anchor_grasp(points, ext, anchors, perception.segmentation.one_object)
 
 
@@ -378,7 +453,9 @@ def learn_anchors(
     if hand_anchor != "any":
         fits[snap] = fit_rules(usable, snap, config, hand_anchor)
     rules, spread = ({k: v for k, v in d.items() if k != TIPS} for d in fits[snap])
-    return Anchors(rules, snap, config, spread, _direction(usable) if snap else None)
+    direction = _direction(usable) if snap else None
+    max_size = max(footprint_size(x) for _, x in usable)
+    return Anchors(rules, snap, config, spread, direction, max_size)
 
 
 def _direction(usable: list) -> tuple[float, float, float, float] | None:

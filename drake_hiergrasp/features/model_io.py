@@ -484,7 +484,13 @@ def _anchors(c: _Checker, d) -> Anchors | None:
         if len(direction) != 4 or not all(is_finite_number(x) and abs(x) <= 1 for x in direction):
             c.fail("anchors.direction", f"must be 4 numbers in [-1, 1], got {direction!r}")
         direction = tuple(float(x) for x in direction)
-    return Anchors(rules, snap, config, spread if isinstance(spread, dict) else {}, direction)
+    max_size = d.get("max_size")
+    if max_size is not None and not (is_finite_number(max_size) and 0 < max_size <= MAX_OFFSET_M):
+        c.fail("anchors.max_size", f"must be a length in (0, {MAX_OFFSET_M}] m, got {max_size!r}")
+    spread = spread if isinstance(spread, dict) else {}
+    return Anchors(
+        rules, snap, config, spread, direction, None if max_size is None else float(max_size)
+    )
 
 
 def _reference(values, n: int, path: Path) -> list[float] | None:

@@ -73,25 +73,50 @@ def choose_object(
             )
     if not segmentation.objects:
         raise LearningError("no object regions to choose from")
-    scores, boxes, best = [], [], (-np.inf, 0, types[0], None)
+    scores = []
     h, w = frame.depth.shape
     n = min(max_objects, len(segmentation.objects))
     boxes = [_box(segmentation.objects[k]) for k in range(n)]
     # Objects wholly in view are preferred to ones cut by the image's border (seen in
-    # part, often the robot's own grippers); a cut object is chosen when it is all there is.
-    whole = [k for k in range(n) if not _cut(boxes[k], w, h)] if n > 1 else []
+    # part, often the robot's own grippers) unless a cut one scores far higher
+    # (``CUT_MARGIN``); a cut object is chosen when it is all there is.
+    cut = [n > 1 and _cut(boxes[k], w, h) for k in range(n)]
+    tracers = []
     with parallel.one_torch_thread():
         for k in range(n):
             seg = segmentation.with_object(k)
             tracer = perceive_and_trace(
                 frame, backbone, config, locate_at, seg, rule=models[0].config.locate_rule()
             )
-            s = {m.object_type: conv5_score(m, backbone, tracer.p) for m in models}
-            scores.append(s)
-            t = max(s, key=s.get)
-            if (not whole or k in whole) and s[t] > best[0]:
-                best = (s[t], k, t, tracer)
-    return ObjectChoice(best[1], best[2], scores, boxes, best[3])
+            scores.append({m.object_type: conv5_score(m, backbone, tracer.p) for m in models})
+            tracers.append(tracer)
+    k = pick_region([max(s.values()) for s in scores], cut)
+    t = max(scores[k], key=scores[k].get)
+    return ObjectChoice(k, t, scores, boxes, tracers[k])
+
+
+def pick_region(scores: Sequence[float], cut: Sequence[bool]) -> int:
+    """The index of the region ``choose_object`` takes: the best-scoring whole one, unless
+    one cut by the image's border (``cut``) scores over ``CUT_MARGIN`` times as much (or
+    no region is whole)."""
+    whole = [k for k in range(len(scores)) if not cut[k]]
+    parts = [k for k in range(len(scores)) if cut[k]]
+    best = max(whole, key=lambda k: scores[k], default=None)
+    best_cut = max(parts, key=lambda k: scores[k], default=None)
+    if best is None or (best_cut is not None and scores[best_cut] > CUT_MARGIN * scores[best]):
+        return best_cut
+    return best
+
+
+CUT_MARGIN = 2.0
+"""``choose_object`` takes an object cut by the image's border over the whole ones only when
+its score is this many times theirs. Measured (development sets only): the robot's grippers
+cut by the border of the real frames of ``shared/real_rgbd`` (primesense_single and
+primesense_clutter, 15 frames, SqueezeNet models of the realistic renders) scored at most
+1.47 times the best whole object; on the paper-like development renders' clutter scenes
+(seeds 31-33) three targets standing across the image's lower edge scored 3.1-4.1 times
+the best whole distractor; a cut object was never chosen then, and those were 3 of the 6
+failed cases of 72 with the object chosen first."""
 
 
 def _cut(box: tuple[int, int, int, int], w: int, h: int) -> bool:
