@@ -248,6 +248,12 @@ def test_anchors_survive_the_model_file(tmp_path):
     with pytest.raises(ModelFileError, match=r"anchors\.rules\.thumb_tip\.side"):
         load_model(bad)
 
+    def bad_size(meta):
+        meta["anchors"]["max_size"] = -0.1
+
+    with pytest.raises(ModelFileError, match=r"anchors\.max_size"):
+        load_model(_with_meta(path, tmp_path / "bad_size.npz", bad_size))
+
 
 def test_the_demonstrations_direction_picks_the_side():
     """Box grasps close across the face toward the camera: a voted line turned 60 deg onto
