@@ -8,6 +8,7 @@ import torch
 from drake_hiergrasp.features.model import EFFECTORS
 from drake_hiergrasp.features.parallel import one_torch_thread
 from drake_hiergrasp.features.tracing import (
+    CONSENSUS_OWN,
     Tracer,
     consensus_unit,
     perceive_and_trace,
@@ -144,6 +145,33 @@ def test_consensus_unit_starts_the_path_where_the_models_filters_agree():
     assert consensus_unit(a5, 0, (0, 1, 2)) == ((3, 3), 6.0)
     assert consensus_unit(a5, 0, (0,)) == ((0, 0), 10.0)  # alone, its own max
     assert consensus_unit(a5, 0, (0, 3)) == ((0, 0), 10.0)
+
+
+def test_consensus_needs_every_one_of_the_models_filters():
+    """At (0, 0) two of the model's three filters respond at their maximum and the third
+    not at all (a distractor like part of the object); at (3, 3) all three respond, less
+    strongly (the object). Their mean favours (0, 0) (0.67 x 10 against 0.7 x 6); their
+    geometric mean, the agreement, favours (3, 3)."""
+    a5 = torch.zeros(3, 5, 5)
+    a5[0, 0, 0], a5[0, 3, 3] = 10.0, 6.0
+    a5[1, 0, 0], a5[1, 3, 3] = 10.0, 5.0
+    a5[2, 3, 3] = 5.0
+    assert consensus_unit(a5, 0, (0, 1, 2)) == ((3, 3), 6.0)
+    a5[2, 0, 0] = 5.0  # where all three respond most, the path starts there
+    assert consensus_unit(a5, 0, (0, 1, 2)) == ((0, 0), 10.0)
+
+
+def test_a_consensus_path_starts_where_its_parent_is_strong():
+    """At (2, 2) the other filters agree fully but the parent gives 0.4 of its maximum
+    (its children may not fire there): below ``CONSENSUS_OWN``, so the path starts at
+    (0, 0), where the parent is strongest and the others respond a little, though the
+    weighted response at (2, 2) would be higher (0.74 x 4 against 0.22 x 10)."""
+    a5 = torch.zeros(3, 5, 5)
+    a5[0, 0, 0], a5[0, 2, 2] = 10.0, 4.0
+    a5[1, 0, 0], a5[1, 2, 2] = 1.0, 10.0
+    a5[2, 0, 0], a5[2, 2, 2] = 1.0, 10.0
+    assert CONSENSUS_OWN > 0.4
+    assert consensus_unit(a5, 0, (0, 1, 2)) == ((0, 0), 10.0)
 
 
 def test_a_consensus_path_is_memoised_apart_from_the_max_path(squeezenet, records, cylinder_model):

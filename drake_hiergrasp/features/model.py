@@ -81,10 +81,11 @@ class FeatureConfig:
     (``features.tracing.consensus_unit``). 'max': the parent filter's strongest unit in the
     mask (the paper); 'consensus': where the mask may hold several objects
     (``Segmentation.one_object`` False), the strongest unit of the parent's response
-    weighted by how much all the model's conv-5 filters respond there, so that the path
-    starts on the object the model's filters agree on, not on another that excites the
-    parent alone; on one object's mask, the max, as in learning (whose demonstrations
-    hold one object). Chosen on the development renders (see the README)."""
+    weighted by how much all the model's conv-5 filters respond there (their geometric
+    mean), so that the path starts on the object the model's filters agree on, not on
+    another that excites the parent, or some of the filters, alone; on one object's mask,
+    the max, as in learning (whose demonstrations hold one object). Chosen on the
+    development renders (see the README)."""
 
     def locate_rule(self) -> LocateRule:
         """The ``LocateRule`` of ``locate_by`` and its parameters."""

@@ -99,18 +99,33 @@ PARENT_UNITS = ("max", "consensus")
 """``FeatureConfig.parent_unit``: where a hierarchical feature's conv-5 parent is."""
 
 
+CONSENSUS_EPS = 1e-3
+"""Added to each conv-5 map (divided by its own maximum) inside the log that
+``consensus_unit`` averages: the same form and value as learning's ranking of gradients
+(``FeatureConfig.eps``), so that a filter silent at a unit vetoes it without zeroing the
+whole weight."""
+CONSENSUS_OWN = 0.5
+"""The least share of its own maximum a parent filter must respond with where
+``consensus_unit`` starts its path: where the parent is weak, its conv-4 and conv-3
+children often do not fire at all."""
+
+
 def consensus_unit(a5: torch.Tensor, f5: int, consensus: Sequence[int]) -> tuple[Unit, float]:
     """The unit where conv-5 filter ``f5``'s path starts, given the conv-5 filters
-    ``consensus`` of a model (``FeatureConfig.parent_unit`` 'consensus'): the strongest unit
-    of ``a5[f5]`` (the masked conv-5 maps, (C, h, w)) weighted by the mean over
-    ``consensus`` of each filter's map divided by its own maximum, and ``f5``'s response
-    there. Without ``consensus``: ``f5``'s strongest unit (the paper). Where ``f5`` is one of
-    ``consensus``, the weight is positive wherever ``f5`` responds."""
+    ``consensus`` of a model (``FeatureConfig.parent_unit`` 'consensus'), and ``f5``'s
+    response there: of the units where ``f5`` responds with at least ``CONSENSUS_OWN`` of
+    its maximum (in ``a5``, the masked conv-5 maps, (C, h, w)), the one where ``f5``'s
+    response weighted by the agreement of ``consensus`` is strongest. The agreement is the
+    geometric mean over ``consensus`` of each filter's map divided by its own maximum (plus
+    ``CONSENSUS_EPS``): a unit where every one of the model's filters responds outweighs one
+    where some respond strongly and another not at all (a distractor that looks like part
+    of the object). Without ``consensus``: ``f5``'s strongest unit (the paper)."""
     if not consensus:
         return _argmax2d(a5[f5])
     maps = torch.stack([a5[f] / a5[f].max().clamp(min=1e-12) for f in consensus])
-    weight = maps.clamp(min=0).mean(0)
-    unit, _ = _argmax2d(a5[f5] * weight)
+    agreement = torch.log(maps.clamp(min=0) + CONSENSUS_EPS).mean(0).exp()
+    own = a5[f5] >= CONSENSUS_OWN * a5[f5].max()
+    unit, _ = _argmax2d(a5[f5] * agreement * own)
     return unit, float(a5[f5][unit])
 
 
