@@ -5,6 +5,7 @@ cross-validation's choice made without the held-out object."""
 import pytest
 
 from drake_hiergrasp.experiments import grasp_trials
+from drake_hiergrasp.experiments.comparison import paired_gap, per_object_cm
 from drake_hiergrasp.experiments.grasp_trials import (
     DEVELOPMENT_SEEDS,
     TEST_SEEDS,
@@ -199,3 +200,17 @@ def test_clutter_with_the_object_chosen_grasps_one_object_region(small_dataset, 
                     and case["index_tip"] < 0.05
                     and case["hand_frame"] < 0.10
                 )
+
+
+def test_table_iis_gap_is_paired_object_by_object():
+    """hier-feat's gap to another method is the mean of per-object differences (so the
+    same as the gap between their Table II figures), with a bootstrap interval over the
+    objects that holds the mean, and is 0 with a 0 interval between equal methods."""
+    ours = {"a": 1.0, "b": 2.0, "c": 3.0, "d": 4.0}
+    theirs = {"a": 0.5, "b": 2.0, "c": 2.5, "d": 4.0}
+    g = paired_gap(ours, theirs)
+    assert g["mean_cm"] == pytest.approx(0.25)
+    assert 0.0 <= g["low_cm"] <= 0.25 <= g["high_cm"] <= 0.5
+    assert paired_gap(ours, ours) == {"mean_cm": 0.0, "low_cm": 0.0, "high_cm": 0.0}
+    cv = {"per_object": {"a": {"thumb_tip": 0.01, "index_tip": 0.02, "hand_frame": 0.03}}}
+    assert per_object_cm(cv) == {"a": pytest.approx(2.0)}

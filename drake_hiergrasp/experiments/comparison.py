@@ -36,6 +36,25 @@ PAPER_CLUTTER = {
     "conv5-filter": 19,
     "conv5-max": 2,
 }
+BOOTSTRAP = 10_000
+"""Resamples of the held-out objects for the interval of hier-feat's gap to each method."""
+
+
+def per_object_cm(cv: dict) -> dict[str, float]:
+    """Each held-out object's single-object error (cm): the mean over the three end
+    effectors of its fold (``Evaluator.cross_validation``'s ``per_object``)."""
+    return {n: 100 * float(np.mean([r[e] for e in EFFECTORS])) for n, r in cv["per_object"].items()}
+
+
+def paired_gap(ours: dict[str, float], theirs: dict[str, float], seed: int = 0) -> dict:
+    """hier-feat's error minus another method's, object by object (the same folds): the
+    mean over the objects (the gap between their Table II figures) and a 95 % bootstrap
+    interval over the objects (``BOOTSTRAP`` resamples, ``seed``)."""
+    names = sorted(ours)
+    d = np.array([ours[n] - theirs[n] for n in names])
+    boots = d[np.random.default_rng(seed).integers(0, len(d), (BOOTSTRAP, len(d)))].mean(1)
+    lo, hi = np.percentile(boots, [2.5, 97.5])
+    return {"mean_cm": float(d.mean()), "low_cm": float(lo), "high_cm": float(hi)}
 
 
 def main(argv: list[str] | None = None, prog: str | None = None) -> int:
@@ -59,6 +78,8 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
             f"{method}: {cv_cm[method]:.3f} cm, clutter failures {cl['failures']}/{total}, "
             f"with the object chosen first {ch['failures']}/{total}"
         )
+    ours = per_object_cm(res["cv"]["hier-feat"])
+    gaps = {m: paired_gap(ours, per_object_cm(res["cv"][m])) for m in METHODS if m != "hier-feat"}
     lines = [
         "| | " + " | ".join(METHODS) + " |",
         "|---|" + "---|" * len(METHODS),
@@ -70,6 +91,15 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
         + " |",
         f"| clutter, the object chosen first: failed cases of {total} | "
         + " | ".join(str(chosen[m]) for m in METHODS)
+        + " |",
+        f"| single object: hier-feat minus this method, per held-out object (cm; 95 % "
+        f"interval over the {len(ours)} objects) | "
+        + " | ".join(
+            "-"
+            if m not in gaps
+            else f"{gaps[m]['mean_cm']:+.4f} ({gaps[m]['low_cm']:+.4f}, {gaps[m]['high_cm']:+.4f})"
+            for m in METHODS
+        )
         + " |",
     ]
     md = (
@@ -84,6 +114,7 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
         "clutter_failures": failures,
         "clutter_failures_chosen": chosen,
         "clutter_total": total,
+        "hier_feat_gap_cm": gaps,
         "paper": {"single_object_cv_error_cm": PAPER_CV_CM, "clutter_failures": PAPER_CLUTTER},
         "details": details,
         "ran_on": runner.where,
