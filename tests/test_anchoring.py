@@ -56,15 +56,16 @@ def box(width: float, depth: float, height: float, yaw: float = 0.0, c=(0.6, 0.1
     return extent(P), {k: R @ v + o for k, v in local.items()}
 
 
-def cylinder(radius: float, height: float, c=(0.6, -0.1)):
+def cylinder(radius: float, height: float, c=(0.6, -0.1), rng=RNG):
     """The seen points of a standing cylinder (its top disc and the half toward the camera)
-    and an enveloping grasp from its right (-y) side."""
+    and an enveloping grasp from its right (-y) side, the tips closing along +x."""
     o = np.array([c[0], c[1], 0.0])
     n = 3000
-    a = RNG.uniform(np.pi / 2, 3 * np.pi / 2, n)  # the half facing -x
-    side = np.stack([radius * np.cos(a), radius * np.sin(a), RNG.uniform(0, height, n)], 1)
-    r = radius * np.sqrt(RNG.uniform(0, 1, n))
-    b = RNG.uniform(0, 2 * np.pi, n)
+    facing = np.arctan2(-c[1], -c[0])  # toward the camera, at the origin
+    a = rng.uniform(facing - np.pi / 2, facing + np.pi / 2, n)
+    side = np.stack([radius * np.cos(a), radius * np.sin(a), rng.uniform(0, height, n)], 1)
+    r = radius * np.sqrt(rng.uniform(0, 1, n))
+    b = rng.uniform(0, 2 * np.pi, n)
     disc = np.stack([r * np.cos(b), r * np.sin(b), np.full(n, height)], 1)
     P = np.concatenate([side, disc]) + o
     w = np.radians(105)
@@ -176,6 +177,46 @@ def test_cylinders_do_not_snap_and_keep_their_centre():
         assert np.linalg.norm(out.points_C[k] - truth[k]) < 0.006
 
 
+CYLINDERS = [
+    cylinder(r, h, c, np.random.default_rng(7))
+    for r, h, c in (
+        (0.03, 0.10, (0.6, -0.25)),
+        (0.04, 0.14, (0.5, 0.2)),
+        (0.035, 0.12, (0.7, 0.0)),
+        (0.045, 0.09, (0.55, -0.1)),
+    )
+]
+"""Cylinders across the view (14-27 deg apart as the camera sees them), all grasped along
+the camera's x axis."""
+
+
+def test_cylinder_grasp_lines_are_learned_in_the_frame_where_they_agree():
+    """The cylinders' lines all lie along the camera frame's x axis; in the view frame they
+    turn with the object's bearing. A voted line turned 12 deg is put back on the camera's."""
+    a = learn_anchors(_demos(CYLINDERS, noise=0.001))
+    assert not a.snap and a.line is not None and a.line_frame == "camera"
+    assert a.line == pytest.approx((1.0, 0.0, 0.0, -1.0), abs=0.02)  # side: the hand's, -y
+    ext, truth = cylinder(0.038, 0.11, (0.65, 0.15), np.random.default_rng(8))
+    centre = (truth["thumb_tip"] + truth["index_tip"]) / 2
+    voted = {k: _rot(np.radians(12)) @ (p - centre) + centre for k, p in truth.items()}
+    out = anchor_grasp(voted, ext, a, one_object=True)
+    unlearned = anchor_grasp(voted, ext, dataclasses.replace(a, line=None), one_object=True)
+    for k in ("thumb_tip", "index_tip"):
+        assert np.linalg.norm(out.points_C[k] - truth[k]) < 0.003
+        assert np.linalg.norm(unlearned.points_C[k] - truth[k]) > 0.005
+
+
+def test_no_line_is_learned_where_the_demonstrations_disagree_or_snap():
+    """Boxes snap (their footprint's sides turn the line); cylinders grasped from bearings
+    20 deg apart in both frames learn no line: the voted one stays."""
+    assert learn_anchors(_demos(BOXES)).line is None
+    turned = []
+    for (ext, points), yaw in zip(CYLINDERS, np.radians([-20.0, 0.0, 20.0, 10.0])):
+        o = ext.points.mean(axis=0) * [1, 1, 0]
+        turned.append((ext, {k: _rot(yaw) @ (p - o) + o for k, p in points.items()}))
+    assert learn_anchors(_demos(turned, noise=0.001)).line is None
+
+
 def test_no_extent_or_no_line_leaves_the_vote_with_a_reason():
     a = learn_anchors(_demos(BOXES))
     ext, truth = BOXES[0]
@@ -253,6 +294,22 @@ def test_anchors_survive_the_model_file(tmp_path):
 
     with pytest.raises(ModelFileError, match=r"anchors\.max_size"):
         load_model(_with_meta(path, tmp_path / "bad_size.npz", bad_size))
+
+    lined = learn_anchors(_demos(CYLINDERS, noise=0.001))
+    back = load_model(save_model(_model(anchors=lined), tmp_path / "c.npz")).anchors
+    assert back.line == pytest.approx(lined.line) and back.line_frame == "camera"
+
+    def bad_line(meta):
+        meta["anchors"]["line"] = [1.0, 0.0, 2.0]
+
+    with pytest.raises(ModelFileError, match=r"anchors\.line"):
+        load_model(_with_meta(path, tmp_path / "bad_line.npz", bad_line))
+
+    def bad_frame(meta):
+        meta["anchors"]["line_frame"] = "world"
+
+    with pytest.raises(ModelFileError, match=r"anchors\.line_frame"):
+        load_model(_with_meta(path, tmp_path / "bad_frame.npz", bad_frame))
 
 
 def test_the_demonstrations_direction_picks_the_side():

@@ -19,6 +19,10 @@ object is known to be the frame's only one (or a mask target's), else by at most
 away is likely another object's, and the move fades to none at twice that. Where turning the
 demonstrations' grasp lines onto the nearest side of the object's footprint made their
 offsets more consistent (boxes), the voted line is first turned onto the nearest side too.
+Where it did not (cylinders, whose footprint has no sides) but the demonstrations' grasp
+lines all lay along one direction of a level frame of the view (``LINE_FRAMES``: the
+cylinders' rule closes the fingers square to the image's right, laid on the table), the
+voted line is turned onto that direction (``Anchors.line``).
 
 Everything is in the camera frame C (m).
 """
@@ -51,6 +55,17 @@ does not carry over to a box of another height). Measured on the development ren
 folds: boxes 0.85-1.0 on every axis (the table under the hand fitted 0.85 of the tips
 with the flat bandage box left out, and then missed it by 3.5 cm), cylinders 0.4-0.55
 along the grasp and side axes (the hand wraps the cylinder: its far side places it)."""
+LINE_FRAMES = ("camera", "view")
+"""The level frames (x, y horizontal, y = up × x) a grasp line may be learned in
+(``Anchors.line``): 'camera', x the camera's x axis (the image's right) laid on the table;
+'view', x from the camera toward the object along the table (``view_frame``)."""
+LINE_SPREAD_DEG = 5.0
+"""``Anchors.line`` is learned where the demonstrations' grasp lines lie within this of
+their mean direction (rms, degrees) in one of ``LINE_FRAMES``. Set from the demonstrations'
+own spread before any grasp was measured with it: the development renders' cylinders lie
+1.8 deg (paper-like) and 2.0 deg (realistic) about the camera frame's mean (the tips the IK
+reached; the rule's own line is the frame's y axis), 12 and 5 deg about the view frame's;
+their boxes 23-24 deg in both."""
 PRIOR_AGREEMENT = 0.9
 """``Anchors.direction`` is kept when it picks this share of the demonstrations' own
 footprint sides."""
@@ -103,6 +118,13 @@ class Anchors:
     """The longest footprint side among the demonstrated objects (m, ``footprint_size``):
     where the frame may hold several objects, a region more than ``SPLIT_SIZE_RATIO`` times
     this is split at its depth edges (``depth_parts``). None (older models): never split."""
+    line: tuple[float, float, float, float] | None = None
+    """Without ``snap``: the demonstrations' grasp and side directions in the level frame
+    ``line_frame`` (grasp x, y, side x, y), where their grasp lines all lay within
+    ``LINE_SPREAD_DEG`` of it; a prediction's grasp line is turned onto it. None: the voted
+    line stays."""
+    line_frame: str = LINE_FRAMES[0]
+    """The frame of ``line`` (``LINE_FRAMES``)."""
 
     def to_json(self) -> dict:
         return {
@@ -114,6 +136,8 @@ class Anchors:
             "config": asdict(self.config),
             "spread": self.spread,
             "max_size": None if self.max_size is None else float(self.max_size),
+            "line": None if self.line is None else [float(x) for x in self.line],
+            "line_frame": self.line_frame,
         }
 
 
@@ -450,12 +474,59 @@ def learn_anchors(
     fits = {snap: fit_rules(usable, snap, config) for snap in (False, True)}
     total = {s: sum(v for r in fits[s][1].values() for v in r.values()) for s in fits}
     snap = total[True] <= SNAP_TOLERANCE * total[False]
-    if hand_anchor != "any":
-        fits[snap] = fit_rules(usable, snap, config, hand_anchor)
+    # Unsnapped, the demonstrations' lines may still share one direction of a level frame
+    # (cylinders: the camera's); the rules are then fitted along it, as predictions use it.
+    line, line_frame = (None, LINE_FRAMES[0]) if snap else _line(usable)
+    if hand_anchor != "any" or line is not None:
+        fits[snap] = fit_rules(usable, snap, config, hand_anchor, (line, line_frame))
     rules, spread = ({k: v for k, v in d.items() if k != TIPS} for d in fits[snap])
     direction = _direction(usable) if snap else None
     max_size = max(footprint_size(x) for _, x in usable)
-    return Anchors(rules, snap, config, spread, direction, max_size)
+    return Anchors(rules, snap, config, spread, direction, max_size, line, line_frame)
+
+
+def level_frame(ext: _Extent, frame: str) -> tuple[np.ndarray, np.ndarray]:
+    """Horizontal axes (x, y = up × x) of the level frame ``frame`` (``LINE_FRAMES``) for
+    the object ``ext``; 'camera' falls back on 'view' where the camera's x axis is
+    vertical."""
+    if frame == "camera":
+        x = _unit(np.array([1.0, 0.0, 0.0]) - ext.up[0] * ext.up)
+        if x is not None:
+            return x, np.cross(ext.up, x)
+    return ext.view
+
+
+def _line(usable: list) -> tuple[tuple[float, float, float, float] | None, str]:
+    """The demonstrations' grasp and side directions in the level frame where their grasp
+    lines spread least, and that frame (``Anchors.line``, ``Anchors.line_frame``); None
+    where even there they spread more than ``LINE_SPREAD_DEG``."""
+    best = None
+    for frame in LINE_FRAMES:
+        g, e = [], []
+        for p, x in usable:
+            t, s = grasp_axes(p, x.up)
+            fx, fy = level_frame(x, frame)
+            g.append([t @ fx, t @ fy])
+            e.append([s @ fx, s @ fy])
+        mean = _unit(np.mean(g, axis=0))
+        if mean is None:
+            continue
+        cos = np.clip(np.asarray(g) @ mean / np.linalg.norm(g, axis=1), -1.0, 1.0)
+        spread = float(np.degrees(np.sqrt(np.mean(np.arccos(cos) ** 2))))
+        if best is None or spread < best[0]:
+            best = (spread, frame, mean, np.mean(e, axis=0))
+    if best is None or best[0] > LINE_SPREAD_DEG:
+        return None, LINE_FRAMES[0]
+    _, frame, g, e = best
+    side = np.array([-g[1], g[0]])  # up × grasp, to the side the hands were on
+    side = side * (1.0 if side @ e >= 0 else -1.0)
+    return (float(g[0]), float(g[1]), float(side[0]), float(side[1])), frame
+
+
+def _line_axes(line, frame: str, ext: _Extent) -> tuple[np.ndarray, np.ndarray]:
+    """(grasp, side) axes of the learned line ``line`` in ``frame`` for the object ``ext``."""
+    fx, fy = level_frame(ext, frame)
+    return line[0] * fx + line[1] * fy, line[2] * fx + line[3] * fy
 
 
 def _direction(usable: list) -> tuple[float, float, float, float] | None:
@@ -486,11 +557,14 @@ def _direction(usable: list) -> tuple[float, float, float, float] | None:
     return (float(g[0]), float(g[1]), float(side[0]), float(side[1]))
 
 
-def fit_rules(usable: list, snap: bool, config: AnchorConfig, hand_anchor: str = "any"):
+def fit_rules(
+    usable: list, snap: bool, config: AnchorConfig, hand_anchor: str = "any", line=(None, None)
+):
     """Per end effector and axis, the anchor with the smallest residual over the
     demonstrations ``usable`` ((points, extent) pairs as ``learn_anchors`` keeps them: the
-    points with the tips' midpoint under ``TIPS``), grasp lines snapped onto the footprint
-    or not: (rules, residuals (m, rms)). The hand frame's anchor is among the tips
+    points with the tips' midpoint under ``TIPS``), grasp lines snapped onto the footprint,
+    or along a learned ``line`` ((``Anchors.line``, its frame); None: each their own): (rules,
+    residuals (m, rms)). The hand frame's anchor is among the tips
     alone where ``hand_anchor`` is 'tips', among the tips and the anchors that fit clearly
     better (``HAND_TIPS_TOLERANCE``) where it is 'prefer-tips'."""
     rows = []
@@ -498,6 +572,8 @@ def fit_rules(usable: list, snap: bool, config: AnchorConfig, hand_anchor: str =
         t, e = grasp_axes(pts, ext.up)
         if snap:
             t, e = _snapped(t, e, ext)
+        elif line[0] is not None:
+            t, e = _line_axes(line[0], line[1], ext)
         axes = {"grasp": t, "side": e, "up": ext.up}
         values = _anchor_values(ext, axes, config.quantile)
         rows.append(
@@ -570,13 +646,15 @@ def anchor_grasp(
     cfg = anchors.config
     t, e = axes0
     new = {k: np.asarray(p, float).copy() for k, p in points.items()}
-    if anchors.snap:
-        if anchors.direction is not None:
+    if anchors.snap or anchors.line is not None:
+        if not anchors.snap:
+            t, e = _line_axes(anchors.line, anchors.line_frame, ext)
+        elif anchors.direction is not None:
             d = np.asarray(anchors.direction)
             t, e = _snapped(_from_view(d[:2], ext), _from_view(d[2:], ext), ext)
         else:
             t, e = _snapped(t, e, ext)
-        # Turn the tips about their midpoint onto the side (width and slope kept).
+        # Turn the tips about their midpoint onto the line (width and slope kept).
         mid = (new["thumb_tip"] + new["index_tip"]) / 2
         w = new["index_tip"] - new["thumb_tip"]
         rise = float(w @ ext.up)

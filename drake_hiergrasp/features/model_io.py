@@ -29,6 +29,7 @@ from drake_hiergrasp.features.anchoring import AXES as ANCHOR_AXES
 from drake_hiergrasp.features.anchoring import (
     HAND_ANCHORS,
     HORIZONTAL_ANCHORS,
+    LINE_FRAMES,
     UP_ANCHORS,
     AnchorConfig,
     Anchors,
@@ -478,19 +479,34 @@ def _anchors(c: _Checker, d) -> Anchors | None:
                 c.fail(f"{f}[1]", f"is {rule[1]!r}, beyond {limit}")
             rules[e][axis] = (name, float(rule[1]))
     spread = d.get("spread", {})
-    direction = d.get("direction")
-    if direction is not None:
-        direction = c.list_(direction, "anchors.direction")
-        if len(direction) != 4 or not all(is_finite_number(x) and abs(x) <= 1 for x in direction):
-            c.fail("anchors.direction", f"must be 4 numbers in [-1, 1], got {direction!r}")
-        direction = tuple(float(x) for x in direction)
+    direction = _directions(c, d.get("direction"), "anchors.direction")
     max_size = d.get("max_size")
     if max_size is not None and not (is_finite_number(max_size) and 0 < max_size <= MAX_OFFSET_M):
         c.fail("anchors.max_size", f"must be a length in (0, {MAX_OFFSET_M}] m, got {max_size!r}")
+    line = _directions(c, d.get("line"), "anchors.line")
+    line_frame = c.str_(d.get("line_frame", LINE_FRAMES[0]), "anchors.line_frame", LINE_FRAMES)
     spread = spread if isinstance(spread, dict) else {}
     return Anchors(
-        rules, snap, config, spread, direction, None if max_size is None else float(max_size)
+        rules,
+        snap,
+        config,
+        spread,
+        direction,
+        None if max_size is None else float(max_size),
+        line,
+        line_frame,
     )
+
+
+def _directions(c: _Checker, v, field: str) -> tuple[float, float, float, float] | None:
+    """An optional pair of 2-D directions (``Anchors.direction``, ``Anchors.line``): 4
+    numbers in [-1, 1], or None."""
+    if v is None:
+        return None
+    v = c.list_(v, field)
+    if len(v) != 4 or not all(is_finite_number(x) and abs(x) <= 1 for x in v):
+        c.fail(field, f"must be 4 numbers in [-1, 1], got {v!r}")
+    return tuple(float(x) for x in v)
 
 
 def _reference(values, n: int, path: Path) -> list[float] | None:
