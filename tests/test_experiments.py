@@ -5,7 +5,7 @@ cross-validation's choice made without the held-out object."""
 import pytest
 
 from drake_hiergrasp.experiments import grasp_trials
-from drake_hiergrasp.experiments.comparison import paired_gap, per_object_cm
+from drake_hiergrasp.experiments.comparison import _gap_cell, paired_gap, per_object_cm
 from drake_hiergrasp.experiments.grasp_trials import (
     DEVELOPMENT_SEEDS,
     TEST_SEEDS,
@@ -212,5 +212,11 @@ def test_table_iis_gap_is_paired_object_by_object():
     assert g["mean_cm"] == pytest.approx(0.25)
     assert 0.0 <= g["low_cm"] <= 0.25 <= g["high_cm"] <= 0.5
     assert paired_gap(ours, ours) == {"mean_cm": 0.0, "low_cm": 0.0, "high_cm": 0.0}
+    # Float rounding (the same points, their errors summed in another order) is no gap.
+    rounded = {n: v + 3e-16 for n, v in ours.items()}
+    assert paired_gap(ours, rounded) == {"mean_cm": 0.0, "low_cm": 0.0, "high_cm": 0.0}
+    assert _gap_cell(paired_gap(ours, rounded)) == "0 (the same points)"
+    assert _gap_cell(paired_gap(ours, theirs)).startswith("+0.2500 (")
+    assert _gap_cell(None) == "-"
     cv = {"per_object": {"a": {"thumb_tip": 0.01, "index_tip": 0.02, "hand_frame": 0.03}}}
     assert per_object_cm(cv) == {"a": pytest.approx(2.0)}

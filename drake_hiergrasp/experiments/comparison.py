@@ -38,6 +38,9 @@ PAPER_CLUTTER = {
 }
 BOOTSTRAP = 10_000
 """Resamples of the held-out objects for the interval of hier-feat's gap to each method."""
+ROUNDING_CM = 1e-9
+"""Per-object differences smaller than this (cm) are float rounding: two methods that place
+the same points sum their errors in another order (1e-16-1e-15 cm)."""
 
 
 def per_object_cm(cv: dict) -> dict[str, float]:
@@ -49,12 +52,24 @@ def per_object_cm(cv: dict) -> dict[str, float]:
 def paired_gap(ours: dict[str, float], theirs: dict[str, float], seed: int = 0) -> dict:
     """hier-feat's error minus another method's, object by object (the same folds): the
     mean over the objects (the gap between their Table II figures) and a 95 % bootstrap
-    interval over the objects (``BOOTSTRAP`` resamples, ``seed``)."""
+    interval over the objects (``BOOTSTRAP`` resamples, ``seed``); differences under
+    ``ROUNDING_CM`` count as none."""
     names = sorted(ours)
     d = np.array([ours[n] - theirs[n] for n in names])
+    d[np.abs(d) < ROUNDING_CM] = 0.0
     boots = d[np.random.default_rng(seed).integers(0, len(d), (BOOTSTRAP, len(d)))].mean(1)
     lo, hi = np.percentile(boots, [2.5, 97.5])
     return {"mean_cm": float(d.mean()), "low_cm": float(lo), "high_cm": float(hi)}
+
+
+def _gap_cell(gap: dict | None) -> str:
+    """A ``paired_gap`` as a table cell: '-' for none, '0 (the same points)' where the
+    two methods' errors are equal on every object."""
+    if gap is None:
+        return "-"
+    if gap["low_cm"] == gap["high_cm"] == 0.0:
+        return "0 (the same points)"
+    return f"{gap['mean_cm']:+.4f} ({gap['low_cm']:+.4f}, {gap['high_cm']:+.4f})"
 
 
 def main(argv: list[str] | None = None, prog: str | None = None) -> int:
@@ -94,12 +109,7 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
         + " |",
         f"| single object: hier-feat minus this method, per held-out object (cm; 95 % "
         f"interval over the {len(ours)} objects) | "
-        + " | ".join(
-            "-"
-            if m not in gaps
-            else f"{gaps[m]['mean_cm']:+.4f} ({gaps[m]['low_cm']:+.4f}, {gaps[m]['high_cm']:+.4f})"
-            for m in METHODS
-        )
+        + " | ".join(_gap_cell(gaps.get(m)) for m in METHODS)
         + " |",
     ]
     md = (
