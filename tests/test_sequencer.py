@@ -140,6 +140,45 @@ def test_a_stalled_arm_hands_over_within_the_stall_tolerance_else_fails():
     assert "controller did not converge: the arm stopped 2.0 cm" in s.status
 
 
+def test_an_arm_stalled_further_off_hands_over_where_the_rehearsed_hand_reaches_the_tips():
+    # Arm joint 2 (z) stops 5 cm below the target, beyond the 3 cm stall tolerance; the
+    # wrist (joints 4-6) can still bring the tips down, unless it and the fingers are locked.
+    targets = _targets()
+    arm = ArmConfig(stall_tolerance=0.03, stall_reach=0.01)
+    for reach, locked, expected in (
+        (0.01, False, Mode.HAND),
+        (0.0, False, Mode.FAILED),
+        (0.01, True, Mode.FAILED),
+    ):
+        kin = LinearKinematics()
+        kin.upper[2] = targets.p_WH[2] - kin.p_0[2] - 0.05 + ControllerConfig().joint_margin
+        if locked:
+            kin.lower[4:] = kin.upper[4:] = 0.0
+        cfg = ControllerConfig(arm=dataclasses.replace(arm, stall_reach=reach))
+        seq, _ = _sequencer(cfg, kin)
+        s = seq.initial_state()
+        seq.start(s, targets, 0.0, s.q_d)
+        t = _run(seq, s, 0.0, lambda s: s.mode != Mode.ARM)
+        assert s.mode == expected, (reach, locked, s.status)
+        rehearsed = seq.hand_reach(s.q_d, targets)
+        if expected == Mode.HAND:
+            assert rehearsed < 0.01
+            _run(seq, s, t, lambda s: s.mode != Mode.HAND)  # the real hand phase gets there
+            kin.set(s.q_d)
+            rms = np.sqrt(
+                np.mean(
+                    [
+                        np.sum((kin.position("T") - targets.p_WT) ** 2),
+                        np.sum((kin.position("I") - targets.p_WI) ** 2),
+                    ]
+                )
+            )
+            assert rms < cfg.hand.tolerance
+        elif locked:
+            assert rehearsed == pytest.approx(0.05, abs=0.005)
+            assert "the arm stopped 5.0 cm" in s.status
+
+
 def test_hand_phase_converges_or_times_out_into_closing():
     seq, kin = _sequencer()
     s = seq.initial_state()

@@ -63,6 +63,11 @@ class ArmConfig:
     """The arm also hands over to the hand phase when it has stalled (φ's rate converged)
     for ``waypoint_timeout`` within this distance (m) of its target (a joint limit stops
     it short): the hand phase then reaches the tips with the wrist and fingers. 0: off."""
+    stall_reach: float = 0.0
+    """... or, further from its target, when the hand phase, rehearsed on the kinematics
+    from where the arm stalled (the arm held, the wrist, thumb and index moving for
+    ``hand.timeout``), brings the tips within this rms distance (m) of their targets. 0:
+    off."""
     tolerance: float = 0.008
     """Converged: |p_WH − target| below this (m) ..."""
     approach_tolerance: float = 0.015
@@ -183,7 +188,8 @@ def controller_for(grasp_type: str) -> ControllerConfig:
     fingers, which the pinch does not use, are curled out of the way (``preshape.tucked``);
     in the demonstrations' mean pre-shape the ring finger is half curled, a hook that
     caught the box's far face on the way in. Both hand over to the hand phase when the arm
-    stalls near its target (``arm.stall_tolerance``). Chosen on the novel-object trials of
+    stalls near its target (``arm.stall_tolerance``), or further off where the hand phase,
+    rehearsed from there, still reaches the tips (``arm.stall_reach``). Chosen on the novel-object trials of
     ``experiments/grasp_trials.py`` and checked at other random poses
     (``experiments/grasp_trials.py --validation``). Any other type gets the cuboid's.
     """

@@ -148,6 +148,10 @@ JOINTS = ARM_JOINTS + HAND_JOINTS
 CLOSE_SETTLE = 0.3
 """After closing, the hand holds this long (s) before the lift starts."""
 
+REHEARSAL_PERIOD = 0.25
+"""A stalled arm rehearses the hand phase (``GraspSequencer.hand_reach``) at most this
+often (s, simulated)."""
+
 LIFT_STAGE = 3
 """``SequencerState.stage`` while lifting (0-2 are the arm phase's way points)."""
 
@@ -213,6 +217,8 @@ class SequencerState:
     retreat: float = 0.0
     """How much further back (m) than ``arm.approach_offset`` the guarded descent has
     moved the pre-grasp point."""
+    t_rehearsed: float = -np.inf
+    """When the arm phase last rehearsed the hand phase from a stalled arm (s)."""
 
     def __deepcopy__(self, memo) -> SequencerState:
         # Drake clones abstract state with deepcopy at every update: copy the arrays
@@ -229,6 +235,7 @@ class SequencerState:
             self.targets,  # read-only once latched: shared, not copied
             self.status,
             self.retreat,
+            self.t_rehearsed,
         )
 
 
@@ -401,7 +408,13 @@ class GraspSequencer:
                 # A way point the arm cannot quite reach (joint limits): go on from where
                 # it stalled; the target itself must still be reached.
                 or (stage < 2 and dt_mode > arm.waypoint_timeout)
-                or (dt_mode > arm.waypoint_timeout and np.sqrt(phi) < arm.stall_tolerance)
+                or (
+                    dt_mode > arm.waypoint_timeout
+                    and (
+                        np.sqrt(phi) < arm.stall_tolerance
+                        or (stage == 2 and self._hand_reaches(s, t))
+                    )
+                )
             )
         ):
             if stage < 2:
@@ -493,6 +506,29 @@ class GraspSequencer:
         if stage == 0:
             goal[2] = max(goal[2], targets.p_WH[2] + self.cfg.arm.transit_height)
         return goal
+
+    def hand_reach(self, q_d: np.ndarray, targets: GraspTargets) -> float:
+        """The tips' rms distance (m) from their targets that the hand phase would leave
+        from ``q_d`` with the arm held: its steps rehearsed on the kinematics alone for
+        ``hand.timeout`` (or until they converge)."""
+        cfg = self.cfg
+        q = np.array(q_d, float)
+        rms = np.inf
+        for _ in range(max(1, int(round(cfg.hand.timeout / cfg.period)))):
+            rms_before, rms = rms, np.sqrt(self._hand_step(q, targets) / 2)
+            if rms < cfg.hand.tolerance or abs(rms_before - rms) < 1e-5:
+                break
+        return float(rms)
+
+    def _hand_reaches(self, s: SequencerState, t: float) -> bool:
+        """Whether the hand phase can still place the tips from where the arm stalled
+        (``arm.stall_reach``, ``hand_reach``); rehearsed at most every
+        ``REHEARSAL_PERIOD``."""
+        reach = self.cfg.arm.stall_reach
+        if reach <= 0 or t - s.t_rehearsed < REHEARSAL_PERIOD:
+            return False
+        s.t_rehearsed = t
+        return self.hand_reach(s.q_d, s.targets) < reach
 
     def _blocked(self, q_d: np.ndarray, targets: GraspTargets) -> bool:
         """Whether, at ``q_d``, a hand point (``arm.clearance_frames``, those the

@@ -35,14 +35,19 @@ VALIDATION_SEED = 4242
 VALIDATION_POSES = Path("data/novel_validation_poses.h5")
 DEVELOPMENT_SEED = 3131
 DEVELOPMENT_POSES = Path(f"data/novel_dev_poses_{DEVELOPMENT_SEED}.h5")
-DEVELOPMENT_SEEDS = (2017, VALIDATION_SEED, DEVELOPMENT_SEED)
+RETIRED_TEST_SEEDS = (7001, 7002, 7003)
+"""Table III's test seeds until session 23. The rehearsed stall hand-over
+(``ArmConfig.stall_reach``) was looked for after their failures had been read (arms that
+stopped 3.0-3.8 cm short), so they count as development seeds from then on."""
+DEVELOPMENT_SEEDS = (2017, VALIDATION_SEED, DEVELOPMENT_SEED, *RETIRED_TEST_SEEDS)
 """Pose seeds that may be looked at while choosing the controller's defaults and the
 experiments' settings: the dataset's own novel poses (seed 2017), the validation check's
-(seed 4242) and the development check's (seed 3131, added when the first two had
-saturated). Results on them are development results."""
-TEST_SEEDS = (7001, 7002, 7003)
-"""Pose seeds for reporting Table III (``--test``): fixed before any of them was run, never
-used to choose anything. A change is measured on them once."""
+(seed 4242), the development check's (seed 3131, added when the first two had saturated)
+and the retired test seeds. Results on them are development results."""
+TEST_SEEDS = (7004, 7005, 7006)
+"""Pose seeds for reporting Table III (``--test``): fixed before any of them was run (in
+session 23, when ``RETIRED_TEST_SEEDS`` were retired), never used to choose anything. A
+change is measured on them once."""
 GENERATED_SET = "generated_test"
 """``--generated``: the 20 generated test objects (``scene.generated``)."""
 GENERATED_SEED = 7101

@@ -8,5 +8,7 @@ preshape:
     left_ring_joint0: 1.9
     left_little_joint0: 1.9
 arm:
-  # A stalled arm within 3 cm of its target hands over to the hand phase.
+  # A stalled arm within 3 cm of its target hands over to the hand phase, or further off
+  # when the hand phase, rehearsed from there, brings the tips within 1 cm of their targets.
   stall_tolerance: 0.03
+  stall_reach: 0.01
