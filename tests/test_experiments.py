@@ -8,6 +8,7 @@ from drake_hiergrasp.experiments import grasp_trials
 from drake_hiergrasp.experiments.comparison import _gap_cell, paired_gap, per_object_cm
 from drake_hiergrasp.experiments.grasp_trials import (
     DEVELOPMENT_SEEDS,
+    RETIRED_TEST_SEEDS,
     TEST_SEEDS,
     failure_lines,
     failure_table,
@@ -21,12 +22,15 @@ from drake_hiergrasp.provenance import code_of
 def test_test_seeds_are_not_development_seeds():
     assert len(TEST_SEEDS) >= 3
     assert not set(TEST_SEEDS) & set(DEVELOPMENT_SEEDS)
+    # Seeds whose failures were read while choosing a change are development seeds.
+    assert set(RETIRED_TEST_SEEDS) <= set(DEVELOPMENT_SEEDS)
 
 
 @pytest.mark.parametrize(
     "argv, message",
     [
         (["--test", "--seeds", "2017"], "development seeds"),
+        (["--test", "--seeds", "7001"], "development seeds"),
         (["--seeds", "9001"], "--seeds goes with --test"),
         (["--test", "--validation"], "give one"),
         (["--generated", "--development"], "give one"),
