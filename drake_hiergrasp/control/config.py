@@ -189,9 +189,9 @@ def controller_for(grasp_type: str) -> ControllerConfig:
     in the demonstrations' mean pre-shape the ring finger is half curled, a hook that
     caught the box's far face on the way in. Both hand over to the hand phase when the arm
     stalls near its target (``arm.stall_tolerance``), or further off where the hand phase,
-    rehearsed from there, still reaches the tips (``arm.stall_reach``). Chosen on the novel-object trials of
-    ``experiments/grasp_trials.py`` and checked at other random poses
-    (``experiments/grasp_trials.py --validation``). Any other type gets the cuboid's.
+    rehearsed from there, still reaches the tips (``arm.stall_reach``). Chosen on the
+    novel-object trials of ``experiments/grasp_trials.py`` and checked at other random
+    poses (``experiments/grasp_trials.py --validation``). Any other type gets the cuboid's.
     """
     path = CONTROLLERS_DIR / f"{grasp_type}.yaml"
     if not path.exists():
